@@ -1,0 +1,95 @@
+"""Boundaries and the divergence guard (device code).
+
+``retire_and_check`` runs once per step over a phase: particles that left through the floor outlet or an
+open face of the box are retired (``active = 0``, step recorded), and the guard flags NaN/Inf, a speed
+above the bound, or a particle outside the domain (past a solid wall by more than ``margin``). Flags are
+written to a small device array that the host reads only every few steps, so the step loop stays free
+of host synchronisation.
+
+Status layout (int32): [0] worst code seen (0 ok, 1 non-finite, 2 too fast, 3 outside), [1 + code] the
+lowest particle index with that code.
+"""
+
+import warp as wp
+
+GUARD_OK = 0
+GUARD_NONFINITE = 1
+GUARD_SPEED = 2
+GUARD_OUTSIDE = 3
+GUARD_STATUS_SIZE = 5
+GUARD_NO_PARTICLE = 2147483647
+
+
+@wp.struct
+class Boundary:
+    lo: wp.vec3  # m, box lower corner
+    hi: wp.vec3  # m, box upper corner
+    open_faces: int  # bit f set when face f (x-, x+, y-, y+, z-, z+) is open
+    outlet: int  # 1 when the floor has a rectangular opening
+    outlet_lo: wp.vec2  # m, opening's x, y lower corner
+    outlet_hi: wp.vec2  # m
+    margin: float  # m, tolerated excursion past a solid wall before the guard trips
+
+
+@wp.func
+def in_outlet(b: Boundary, x: wp.vec3, r: float):
+    return b.outlet != 0 and x[0] > b.outlet_lo[0] - r and x[0] < b.outlet_hi[0] + r and \
+        x[1] > b.outlet_lo[1] - r and x[1] < b.outlet_hi[1] + r
+
+
+@wp.func
+def face_open(b: Boundary, f: int):
+    return (b.open_faces >> f) & 1 != 0
+
+
+@wp.kernel
+def retire_and_check(
+    b: Boundary,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    active: wp.array(dtype=wp.int32),
+    retired_step: wp.array(dtype=wp.int32),
+    step: int,
+    speed_limit: float,
+    status: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    if active[i] == 0:
+        return
+    xi = x[i]
+    vi = v[i]
+    r = radius[i]
+    s = xi[0] + xi[1] + xi[2] + vi[0] + vi[1] + vi[2]
+    if not wp.isfinite(s):
+        wp.atomic_max(status, 0, GUARD_NONFINITE)
+        wp.atomic_min(status, 1 + GUARD_NONFINITE, i)
+        return
+    # retire: fully through the floor opening, or past an open face
+    gone = False
+    if xi[2] < b.lo[2] - r and (in_outlet(b, xi, r) or face_open(b, 4)):
+        gone = True
+    for a in range(3):
+        if xi[a] < b.lo[a] - r and face_open(b, 2 * a):
+            gone = True
+        if xi[a] > b.hi[a] + r and face_open(b, 2 * a + 1):
+            gone = True
+    if gone:
+        active[i] = 0
+        retired_step[i] = step
+        return
+    if wp.length(vi) > speed_limit:
+        wp.atomic_max(status, 0, GUARD_SPEED)
+        wp.atomic_min(status, 1 + GUARD_SPEED, i)
+    m = b.margin
+    outside = False
+    for a in range(3):
+        if xi[a] < b.lo[a] - m and not face_open(b, 2 * a):
+            outside = True
+        if xi[a] > b.hi[a] + m and not face_open(b, 2 * a + 1):
+            outside = True
+    if xi[2] < b.lo[2] - m and in_outlet(b, xi, r):
+        outside = False
+    if outside:
+        wp.atomic_max(status, 0, GUARD_OUTSIDE)
+        wp.atomic_min(status, 1 + GUARD_OUTSIDE, i)

@@ -1,0 +1,147 @@
+"""Neighbour grid: a uniform grid of cells built by sorting particles by cell (device code).
+
+The grid is dense over a bounding box; cell coordinates are clamped to it, so particles outside the box
+land in border cells. Clamping is monotone and 1-Lipschitz in cell units, so two points closer than one
+cell size still sit in the same or adjacent cells and the 27-cell query stays exact. The host caps the
+cell count (memory stays bounded for a huge domain with few particles) by enlarging cells, which keeps the
+query exact and only adds candidates.
+
+Retired particles (``active[i] == 0``) get the key ``cell_count`` and sort past every cell: no query
+sees them.
+
+A query visits the 27 cells around a point::
+
+    c = grid_cell(grid, x)
+    for dz in range(-1, 2):
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                cid = grid_cell_id(grid, c, dx, dy, dz)
+                if cid >= 0:
+                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
+                        j = grid.sorted_ids[k]
+                        ...  # filter by distance
+"""
+
+import warp as wp
+
+
+@wp.struct
+class Grid:
+    lo: wp.vec3  # m, lower corner of the gridded box
+    inv_cell: float  # 1/m
+    dims: wp.vec3i
+    cell_start: wp.array(dtype=wp.int32)  # first sorted slot of each cell
+    cell_end: wp.array(dtype=wp.int32)  # one past the last
+    sorted_ids: wp.array(dtype=wp.int32)  # particle index at each sorted slot
+
+
+@wp.func
+def grid_cell(grid: Grid, x: wp.vec3):
+    q = (x - grid.lo) * grid.inv_cell
+    cx = wp.clamp(int(wp.floor(q[0])), 0, grid.dims[0] - 1)
+    cy = wp.clamp(int(wp.floor(q[1])), 0, grid.dims[1] - 1)
+    cz = wp.clamp(int(wp.floor(q[2])), 0, grid.dims[2] - 1)
+    return wp.vec3i(cx, cy, cz)
+
+
+@wp.func
+def grid_cell_id(grid: Grid, c: wp.vec3i, dx: int, dy: int, dz: int):
+    """Linear id of cell c + (dx, dy, dz), or -1 outside the grid."""
+    x = c[0] + dx
+    y = c[1] + dy
+    z = c[2] + dz
+    if x < 0 or y < 0 or z < 0 or x >= grid.dims[0] or y >= grid.dims[1] or z >= grid.dims[2]:
+        return -1
+    return (z * grid.dims[1] + y) * grid.dims[0] + x
+
+
+@wp.kernel
+def assign_cells(
+    grid: Grid,
+    x: wp.array(dtype=wp.vec3),
+    active: wp.array(dtype=wp.int32),
+    cell_count: int,
+    keys: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    key = cell_count
+    if active[i] != 0:
+        c = grid_cell(grid, x[i])
+        key = (c[2] * grid.dims[1] + c[1]) * grid.dims[0] + c[0]
+    keys[i] = key
+    values[i] = i
+
+
+@wp.kernel
+def find_cell_ranges(
+    keys: wp.array(dtype=wp.int32),
+    n: int,
+    cell_count: int,
+    cell_start: wp.array(dtype=wp.int32),
+    cell_end: wp.array(dtype=wp.int32),
+):
+    k = wp.tid()
+    key = keys[k]
+    if key < cell_count:
+        if k == 0:
+            cell_start[key] = k
+        elif keys[k - 1] != key:
+            cell_start[key] = k
+        if k == n - 1:
+            cell_end[key] = k + 1
+        elif keys[k + 1] != key:
+            cell_end[key] = k + 1
+
+
+@wp.kernel
+def count_neighbors(
+    grid: Grid,
+    x: wp.array(dtype=wp.vec3),
+    active: wp.array(dtype=wp.int32),
+    radius: float,
+    counts: wp.array(dtype=wp.int32),
+):
+    """Neighbours of each particle within ``radius`` (itself excluded); walks particles in cell order."""
+    slot = wp.tid()
+    i = grid.sorted_ids[slot]
+    if active[i] == 0:
+        counts[i] = 0
+        return
+    xi = x[i]
+    r2 = radius * radius
+    n = int(0)
+    c = grid_cell(grid, xi)
+    for dz in range(-1, 2):
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                cid = grid_cell_id(grid, c, dx, dy, dz)
+                if cid >= 0:
+                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
+                        j = grid.sorted_ids[k]
+                        if j != i:
+                            d = x[j] - xi
+                            if wp.dot(d, d) <= r2:
+                                n += 1
+    counts[i] = n
+
+
+@wp.kernel
+def hashgrid_count_neighbors(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    radius: float,
+    counts: wp.array(dtype=wp.int32),
+):
+    """The same count through ``wp.HashGrid`` (used by the benchmark that chose the sorted grid)."""
+    tid = wp.tid()
+    i = wp.hash_grid_point_id(grid, tid)
+    xi = x[i]
+    r2 = radius * radius
+    n = int(0)
+    for j in wp.hash_grid_query(grid, xi, radius):
+        if j != i:
+            d = x[j] - xi
+            if wp.dot(d, d) <= r2:
+                n += 1
+    counts[i] = n

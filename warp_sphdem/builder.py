@@ -1,0 +1,92 @@
+"""Particle placement: fill the scene's regions with particles (host side, numpy, deterministic)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .schema import Region, Scene
+
+__all__ = ["lattice", "fill_region", "build_phase"]
+
+
+def lattice(lo, hi, spacing: float, packing: str) -> np.ndarray:
+    """Points of a cubic or hexagonal-close-packed lattice inside the box [lo, hi] (m); centres at least
+    spacing/2 from the box faces so that spheres of diameter ``spacing`` fit inside."""
+    lo = np.asarray(lo, dtype=np.float64) + 0.5 * spacing
+    hi = np.asarray(hi, dtype=np.float64) - 0.5 * spacing
+    if np.any(hi < lo - 1e-12):
+        return np.zeros((0, 3))
+    eps = 1e-9 * spacing
+    if packing == "hcp":
+        dy = spacing * np.sqrt(3.0) / 2.0
+        dz = spacing * np.sqrt(6.0) / 3.0
+        nz = int(np.floor((hi[2] - lo[2] + eps) / dz)) + 1
+        pts = []
+        for k in range(nz):
+            oy = (spacing * np.sqrt(3.0) / 6.0) if k % 2 else 0.0
+            ox = 0.0
+            ys = np.arange(lo[1] + oy, hi[1] + eps, dy)
+            for jy, y in enumerate(ys):
+                sx = ox + (0.5 * spacing if jy % 2 else 0.0)
+                xs = np.arange(lo[0] + sx, hi[0] + eps, spacing)
+                pts.append(np.stack([xs, np.full_like(xs, y), np.full_like(xs, lo[2] + k * dz)], axis=1))
+        return np.concatenate(pts) if pts else np.zeros((0, 3))
+    axes = [np.arange(lo[a], hi[a] + eps, spacing) for a in range(3)]
+    g = np.meshgrid(*axes, indexing="ij")
+    return np.stack([gi.ravel() for gi in g], axis=1)
+
+
+def fill_region(r: Region, spacing: float, rng: np.random.Generator) -> np.ndarray:
+    s = r.spacing if r.spacing > 0.0 else spacing
+    packing = "cubic" if r.packing == "random" else r.packing
+    if r.shape == "points":
+        return np.asarray(r.points, dtype=np.float64).reshape(-1, 3)
+    if r.shape == "box":
+        pts = lattice(r.lo, r.hi, s, packing)
+    elif r.shape == "cylinder":
+        c = np.asarray(r.center, dtype=np.float64)
+        lo = c + np.array([-r.radius, -r.radius, 0.0])
+        hi = c + np.array([r.radius, r.radius, r.height])
+        pts = lattice(lo, hi, s, packing)
+        rr = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
+        pts = pts[rr <= r.radius - 0.5 * s + 1e-9 * s]
+    else:  # sphere
+        c = np.asarray(r.center, dtype=np.float64)
+        pts = lattice(c - r.radius, c + r.radius, s, packing)
+        pts = pts[np.linalg.norm(pts - c, axis=1) <= r.radius - 0.5 * s + 1e-9 * s]
+    jitter = r.jitter if r.packing != "random" else max(r.jitter, 0.1)
+    if jitter > 0.0 and len(pts):
+        pts = pts + rng.uniform(-jitter, jitter, size=pts.shape) * s
+    return pts
+
+
+def build_phase(scene: Scene, phase: str) -> dict:
+    """Positions, velocities, radii and per-particle region attributes of one phase, as numpy arrays."""
+    rng = np.random.default_rng(scene.scene.seed + (0 if phase == "soil" else 7919))
+    xs, vs, sat, fixed = [], [], [], []
+    spacing = scene.phase_spacing(phase)
+    for r in scene.regions:
+        if r.phase != phase:
+            continue
+        p = fill_region(r, spacing, rng)
+        xs.append(p)
+        vs.append(np.broadcast_to(np.asarray(r.velocity, dtype=np.float64), p.shape))
+        sat.append(np.full(len(p), r.saturation))
+        fixed.append(np.full(len(p), 1 if r.fixed else 0))
+    n = sum(len(p) for p in xs)
+    x = np.concatenate(xs) if n else np.zeros((0, 3))
+    v = np.concatenate(vs) if n else np.zeros((0, 3))
+    if phase == "soil":
+        d = scene.soil.diameter
+        spread = scene.soil.diameter_spread
+        radius = 0.5 * d * (1.0 + (rng.uniform(-spread, spread, n) if spread > 0 else np.zeros(n)))
+    else:
+        radius = np.full(n, 0.5 * scene.water.spacing)
+    return dict(
+        position=x.astype(np.float32),
+        velocity=v.astype(np.float32),
+        radius=radius.astype(np.float32),
+        saturation=(np.concatenate(sat) if n else np.zeros(0)).astype(np.float32),
+        fixed=(np.concatenate(fixed) if n else np.zeros(0)).astype(np.int32),
+        id=np.arange(n, dtype=np.int32),
+    )

@@ -1,0 +1,229 @@
+"""The scene schema: one dataclass per TOML table, SI units throughout.
+
+Defaults are the paper's Table 1 where it gives a value (soil: e = 0.5, k = 1000 N/m, mu = 0.57,
+lambda = 0.9, d = 3 mm, 2600 kg/m3; water: 1000 kg/m3, 3 mm particles; ISPH relaxation alpha = 0.01).
+Each field carries its allowed range; :mod:`warp_sphdem.config` enforces it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .config import SceneError, field_spec as F
+
+__all__ = [
+    "SceneInfo", "Modules", "Outlet", "CylinderWall", "Domain", "Soil", "Water", "Coupling", "TimeControl", "Region",
+    "Output", "Scene", "PHASES",
+]
+
+PHASES = ("soil", "water")
+WALL_NAMES = ("x-", "x+", "y-", "y+", "z-", "z+")
+
+
+@dataclass
+class SceneInfo:
+    name: str = F("unnamed", doc="scene name")
+    description: str = F("", doc="one-line description")
+    metrics: list[str] = F(default_factory=list, doc="metric plugins evaluated during the run")
+    seed: int = F(1, lo=0, hi=2**31 - 1, doc="random seed for placement jitter and size spread")
+
+
+@dataclass
+class Modules:
+    """Physics switches. Only what a scene switches on is allocated and launched."""
+    gravity: bool = F(True)
+    dem: bool = F(False, doc="soil contacts (spring-dashpot, Coulomb friction, rotation)")
+    cohesion: bool = F(False, doc="liquid-bridge cohesion (paper eq. 29); needs dem")
+    rolling_friction: bool = F(False, doc="Fukumoto rolling friction (paper eq. 28); needs dem")
+    sph: bool = F(False, doc="incompressible SPH water")
+    coupling: bool = F(False, doc="SPH-DEM interaction forces and porosity; needs dem and sph")
+    turbulence: bool = F(False, doc="Smagorinsky eddy viscosity; needs sph")
+
+    def validate(self, src, prefix):
+        for dep, need in (("cohesion", ("dem",)), ("rolling_friction", ("dem",)),
+                          ("coupling", ("dem", "sph")), ("turbulence", ("sph",))):
+            if getattr(self, dep):
+                for n in need:
+                    if not getattr(self, n):
+                        raise SceneError(f"{src}: {prefix}.{dep}: requires {prefix}.{n} = true")
+
+    def active(self) -> list[str]:
+        return [n for n in ("gravity", "dem", "cohesion", "rolling_friction", "sph", "coupling", "turbulence")
+                if getattr(self, n)]
+
+
+@dataclass
+class Outlet:
+    """An opening in the floor (z = domain.lo[2]) through which particles leave the domain."""
+    shape: str = F("none", choices=("none", "rect"))
+    center: list[float] = F(default_factory=lambda: [0.0, 0.0], length=2, unit="m", doc="x, y of the centre")
+    size: list[float] = F(default_factory=lambda: [0.0, 0.0], length=2, lo=0.0, hi=1e4, unit="m",
+                          doc="width in x and y")
+
+
+@dataclass
+class CylinderWall:
+    """A vertical cylindrical wall (inside is the container) that can be lifted, e.g. the repose test."""
+    center: list[float] = F(default_factory=lambda: [0.0, 0.0], length=2, lo=-1e6, hi=1e6, unit="m")
+    radius: float = F(0.025, lo=0.0, hi=1e6, lo_open=True, unit="m")
+    height: float = F(0.1, lo=0.0, hi=1e6, lo_open=True, unit="m", doc="height of the wall above its base")
+    base: float = F(0.0, lo=-1e6, hi=1e6, unit="m", doc="z of the wall's lower edge at t = 0")
+    lift_start: float = F(0.0, lo=0.0, hi=1e6, unit="s", doc="time the lift begins")
+    lift_speed: float = F(0.0, lo=0.0, hi=1e3, unit="m/s", doc="upward speed once lifted")
+    friction: float = F(0.57, lo=0.0, hi=10.0)
+
+
+@dataclass
+class Domain:
+    lo: list[float] = F(default_factory=lambda: [0.0, 0.0, 0.0], length=3, lo=-1e6, hi=1e6, unit="m")
+    hi: list[float] = F(default_factory=lambda: [1.0, 1.0, 1.0], length=3, lo=-1e6, hi=1e6, unit="m")
+    gravity: list[float] = F(default_factory=lambda: [0.0, 0.0, -9.81], length=3, lo=-1e3, hi=1e3, unit="m/s^2")
+    walls: list[str] = F(default_factory=lambda: ["x-", "x+", "y-", "y+", "z-"], choices=WALL_NAMES,
+                         doc="box faces that are solid walls; particles crossing an open face are retired")
+    wall_friction: float = F(0.57, lo=0.0, hi=10.0, doc="Coulomb friction coefficient against walls")
+    wall_restitution: float = F(-1.0, lo=-1.0, hi=1.0, doc="wall restitution; -1 means the soil's")
+    outlet: Outlet = field(default_factory=Outlet)
+    cylinders: list[CylinderWall] = field(default_factory=list)
+
+    def validate(self, src, prefix):
+        for a in range(3):
+            if not self.hi[a] > self.lo[a]:
+                raise SceneError(f"{src}: {prefix}.hi[{a}]: must exceed {prefix}.lo[{a}] = {self.lo[a]:g} m")
+        o = self.outlet
+        if o.shape == "rect":
+            for a in range(2):
+                if o.size[a] <= 0.0:
+                    raise SceneError(f"{src}: {prefix}.outlet.size[{a}]: must be > 0 m for a rect outlet")
+                if o.center[a] - 0.5 * o.size[a] < self.lo[a] - 1e-12 or o.center[a] + 0.5 * o.size[a] > self.hi[a] + 1e-12:
+                    raise SceneError(f"{src}: {prefix}.outlet: opening must lie inside the floor "
+                                     f"[{self.lo[a]:g}, {self.hi[a]:g}] m along axis {a}")
+
+    @property
+    def extent(self):
+        return [self.hi[a] - self.lo[a] for a in range(3)]
+
+
+@dataclass
+class Soil:
+    """DEM soil (paper section 3.4-3.6, Table 1)."""
+    density: float = F(2600.0, lo=1.0, hi=3e4, unit="kg/m^3")
+    diameter: float = F(0.003, lo=1e-6, hi=10.0, unit="m", doc="particle diameter d_s")
+    diameter_spread: float = F(0.0, lo=0.0, hi=0.5, doc="relative half-width of a uniform size distribution")
+    restitution: float = F(0.5, lo=0.01, hi=0.99, doc="coefficient of restitution e (eq. 26)")
+    stiffness: float = F(1000.0, lo=1e-3, hi=1e12, unit="N/m", doc="normal spring constant k (eq. 24)")
+    tangential_stiffness_ratio: float = F(1.0, lo=0.0, hi=10.0, doc="k_t / k_n")
+    friction: float = F(0.57, lo=0.0, hi=10.0, doc="Coulomb friction coefficient mu (eq. 25)")
+    rolling_friction: float = F(0.9, lo=0.0, hi=5.0, doc="Fukumoto rolling coefficient lambda (eq. 28)")
+    kappa: float = F(15.0, lo=0.0, hi=1e4, doc="cohesion conversion factor kappa (eq. 29)")
+    water_content: float = F(0.05, lo=0.0, hi=1.0, doc="mass of water per mass of solids")
+    surface_tension: float = F(0.0728, lo=0.0, hi=10.0, unit="N/m")
+    contact_angle: float = F(0.0, lo=0.0, hi=math.pi / 2, unit="rad")
+    saturated_cohesion_factor: float = F(0.2, lo=0.0, hi=1.0,
+                                         doc="cohesion of saturated soil relative to unsaturated (section 5.2)")
+    contact_capacity: int = F(16, lo=4, hi=64, doc="contacts stored per particle (history slots)")
+
+
+@dataclass
+class Water:
+    """ISPH water (paper section 3.2-3.3)."""
+    density: float = F(1000.0, lo=1.0, hi=3e4, unit="kg/m^3")
+    kinematic_viscosity: float = F(1.0e-6, lo=0.0, hi=10.0, unit="m^2/s")
+    spacing: float = F(0.003, lo=1e-6, hi=10.0, unit="m", doc="initial particle spacing d; kernel radius 2.4 d")
+    relaxation: float = F(0.01, lo=0.0, hi=1.0, doc="stabilised-ISPH density relaxation alpha (eq. 19)")
+    ppe_tolerance: float = F(1e-6, lo=1e-12, hi=1e-1, doc="CG relative residual tolerance")
+    ppe_max_iterations: int = F(500, lo=1, hi=100000)
+    free_surface_threshold: float = F(0.95, lo=0.5, hi=1.0,
+                                      doc="number-density ratio below which a particle is free surface (P = 0)")
+    smagorinsky: float = F(0.12, lo=0.0, hi=1.0, doc="Smagorinsky constant C_s")
+    surface_tension: float = F(0.0728, lo=0.0, hi=10.0, unit="N/m")
+
+
+@dataclass
+class Coupling:
+    """SPH-DEM interaction (paper eq. 3-10, 20-21)."""
+    ergun_alpha: float = F(150.0, lo=0.0, hi=1e4, doc="alpha_c of eq. 5")
+    ergun_beta: float = F(1.75, lo=0.0, hi=1e3, doc="beta_c of eq. 6")
+    porosity_min: float = F(0.2, lo=0.01, hi=0.99, doc="lower clamp of porosity")
+    wen_yu_switch: float = F(0.8, lo=0.0, hi=1.0, doc="porosity above which Wen-Yu replaces Ergun")
+
+
+@dataclass
+class TimeControl:
+    end: float = F(1.0, lo=0.0, hi=1e6, unit="s")
+    output_interval: float = F(0.01, lo=0.0, hi=1e6, lo_open=True, unit="s")
+    dt: float = F(0.0, lo=0.0, hi=10.0, unit="s", doc="fixed time step; 0 picks it from the stability rules")
+    auto_dt: bool = F(True, doc="reduce a too-large dt with a warning instead of refusing it")
+    dem_steps_per_contact: float = F(20.0, lo=1.0, hi=1e4, doc="N in dt = t_c / N")
+    cfl: float = F(0.2, lo=1e-4, hi=1.0, doc="SPH CFL number")
+    viscous_number: float = F(0.125, lo=1e-4, hi=1.0, doc="SPH viscous limit dt <= c h^2 / nu")
+    max_velocity: float = F(0.0, lo=0.0, hi=1e5, unit="m/s",
+                            doc="expected top speed for the CFL rule; 0 estimates it from gravity and height")
+    dem_substeps: int = F(0, lo=0, hi=10000, doc="DEM sub-steps per SPH step; 0 derives it from the contact time")
+    guard_interval: int = F(50, lo=1, hi=1000000, doc="steps between device-side divergence checks")
+    speed_limit: float = F(0.0, lo=0.0, hi=1e6, unit="m/s", doc="divergence bound on particle speed; 0: automatic")
+    checkpoint_interval: float = F(0.0, lo=0.0, hi=1e6, unit="s", doc="simulated time between checkpoints; 0 off")
+
+
+@dataclass
+class Region:
+    """A region filled with particles of one phase."""
+    phase: str = F("soil", choices=PHASES)
+    shape: str = F("box", choices=("box", "cylinder", "sphere", "points"))
+    lo: list[float] = F(default_factory=lambda: [0.0, 0.0, 0.0], length=3, lo=-1e6, hi=1e6, unit="m")
+    hi: list[float] = F(default_factory=lambda: [0.0, 0.0, 0.0], length=3, lo=-1e6, hi=1e6, unit="m")
+    center: list[float] = F(default_factory=lambda: [0.0, 0.0, 0.0], length=3, lo=-1e6, hi=1e6, unit="m")
+    radius: float = F(0.0, lo=0.0, hi=1e6, unit="m", doc="cylinder / sphere radius")
+    height: float = F(0.0, lo=0.0, hi=1e6, unit="m", doc="cylinder height (axis z, base at center)")
+    points: list[list[float]] = F(default_factory=list, lo=-1e6, hi=1e6, unit="m", doc="explicit positions")
+    spacing: float = F(0.0, lo=0.0, hi=10.0, unit="m", doc="lattice spacing; 0 takes the phase's d")
+    packing: str = F("cubic", choices=("cubic", "hcp", "random"))
+    jitter: float = F(0.0, lo=0.0, hi=0.5, doc="random offset as a fraction of the spacing")
+    velocity: list[float] = F(default_factory=lambda: [0.0, 0.0, 0.0], length=3, lo=-1e5, hi=1e5, unit="m/s")
+    saturation: float = F(0.0, lo=0.0, hi=1.0, doc="initial saturation of soil in this region (scales cohesion)")
+    fixed: bool = F(False, doc="particles are held in place (e.g. a packed bed)")
+
+    def validate(self, src, prefix):
+        if self.shape == "box":
+            for a in range(3):
+                if not self.hi[a] > self.lo[a]:
+                    raise SceneError(f"{src}: {prefix}.hi[{a}]: must exceed {prefix}.lo[{a}] = {self.lo[a]:g} m")
+        elif self.shape in ("cylinder", "sphere"):
+            if self.radius <= 0.0:
+                raise SceneError(f"{src}: {prefix}.radius: must be > 0 m for a {self.shape}")
+            if self.shape == "cylinder" and self.height <= 0.0:
+                raise SceneError(f"{src}: {prefix}.height: must be > 0 m for a cylinder")
+        elif self.shape == "points":
+            for i, p in enumerate(self.points):
+                if len(p) != 3:
+                    raise SceneError(f"{src}: {prefix}.points[{i}]: expected 3 coordinates, got {len(p)}")
+
+
+@dataclass
+class Output:
+    fields: list[str] = F(default_factory=lambda: ["position", "velocity", "radius", "id"],
+                          choices=("position", "velocity", "radius", "id", "omega", "pressure", "porosity",
+                                   "saturation", "density", "free_surface"))
+    usd: bool = F(False, doc="also write scene.usdc frame by frame")
+
+
+@dataclass
+class Scene:
+    scene: SceneInfo = field(default_factory=SceneInfo)
+    modules: Modules = field(default_factory=Modules)
+    domain: Domain = field(default_factory=Domain)
+    soil: Soil = field(default_factory=Soil)
+    water: Water = field(default_factory=Water)
+    coupling: Coupling = field(default_factory=Coupling)
+    time: TimeControl = field(default_factory=TimeControl)
+    regions: list[Region] = field(default_factory=list)
+    output: Output = field(default_factory=Output)
+    preset: str = F("", doc="resolution preset applied (set by the loader)")
+
+    def validate(self, src, prefix):
+        for i, r in enumerate(self.regions):
+            if r.phase == "water" and not self.modules.sph:
+                raise SceneError(f"{src}: regions[{i}].phase: 'water' needs modules.sph = true")
+
+    def phase_spacing(self, phase: str) -> float:
+        return self.soil.diameter if phase == "soil" else self.water.spacing

@@ -1,0 +1,317 @@
+"""The simulation: particles of each phase on one device, the solvers a scene switches on, the step.
+
+A solver (``BallisticSolver``, ``DemSolver``, ``IsphSolver``) is built as ``Solver(sim, particles)`` and
+offers:
+
+- ``dt_limit()``: the largest stable time step in s (a hard limit; requests above it are refused or
+  reduced), and ``dt_suggested()``: the step it picks when the scene gives none;
+- ``step(dt)``: advance its phase by ``dt`` seconds with device work only (no host synchronisation, no
+  allocation), so that a sequence of steps can be captured in a CUDA graph;
+- ``stats()``: a dict of host-side statistics for ``summary.json`` (may synchronise; called per frame).
+
+The step (one outer step of ``dt`` seconds): the water solver, if any, advances by ``dt``; the soil solver
+advances by ``substeps`` DEM steps of ``dt / substeps``; a coupling solver, when the scene couples the
+phases, owns both and orders them itself. Then each phase passes the boundary/guard kernel.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .builder import build_phase
+from .config import SceneError
+from .kernels import guard as gk
+from .schema import WALL_NAMES, Scene
+from .state import Particles, make_particles
+
+__all__ = ["Simulation", "Diverged", "GuardTrip"]
+
+
+class Diverged(RuntimeError):
+    """The divergence guard tripped; the message names phase, particle, step and the likely cause."""
+
+
+@dataclass
+class GuardTrip:
+    phase: str
+    code: int
+    particle: int
+    step: int
+    time: float
+
+
+_CAUSES = {
+    gk.GUARD_NONFINITE: ("a non-finite (NaN/Inf) position or velocity",
+                         "time step too large for the contact stiffness, sound speed or viscosity, "
+                         "or a failed pressure solve"),
+    gk.GUARD_SPEED: ("a speed above the bound of {limit:.3g} m/s",
+                     "time step too large for the stiffness (energy is being created), or overlapping "
+                     "initial particles"),
+    gk.GUARD_OUTSIDE: ("a position outside the domain past a solid wall",
+                       "particles tunnel through walls: time step too large for the wall stiffness"),
+}
+
+
+def default_device() -> str:
+    if wp.get_cuda_device_count() > 0:
+        return "cuda:0"
+    return "cpu"
+
+
+class Simulation:
+    def __init__(self, scene: Scene, device: str | None = None, *, log=print):
+        self.scene = scene
+        self.device = wp.get_device(device or default_device())
+        self.log = log
+        m = scene.modules
+        g = scene.domain.gravity if m.gravity else [0.0, 0.0, 0.0]
+        self.gravity = wp.vec3(*[float(c) for c in g])
+
+        self.phases: dict[str, Particles] = {}
+        soil = build_phase(scene, "soil")
+        if len(soil["position"]) or m.dem:
+            self.phases["soil"] = make_particles("soil", soil, scene.soil.density, self.device)
+        if m.sph:
+            water = build_phase(scene, "water")
+            self.phases["water"] = make_particles("water", water, scene.water.density, self.device)
+        for p in self.phases.values():
+            p.add_field("retired_step", wp.int32, state=True, init=np.full(max(p.count, 1), -1, np.int32))
+
+        self.boundary = self._make_boundary()
+        self.status = wp.zeros(gk.GUARD_STATUS_SIZE, dtype=wp.int32, device=self.device)
+        self._reset_status()
+        self.solvers = self._make_solvers()
+        self.dt, self.substeps = self._choose_dt()
+        self.speed_limit = self._speed_limit()
+        self.time = 0.0
+        self.step_count = 0
+        self.wall_time = 0.0
+
+    # ---- set-up -------------------------------------------------------------------------------------
+    @property
+    def soil(self) -> Particles | None:
+        return self.phases.get("soil")
+
+    @property
+    def water(self) -> Particles | None:
+        return self.phases.get("water")
+
+    def particle_counts(self) -> dict:
+        return {k: p.count for k, p in self.phases.items()}
+
+    def _make_boundary(self):
+        d = self.scene.domain
+        b = gk.Boundary()
+        b.lo = wp.vec3(*d.lo)
+        b.hi = wp.vec3(*d.hi)
+        mask = 0
+        for f, name in enumerate(WALL_NAMES):
+            if name not in d.walls:
+                mask |= 1 << f
+        b.open_faces = mask
+        b.outlet = 1 if d.outlet.shape == "rect" else 0
+        c, s = d.outlet.center, d.outlet.size
+        b.outlet_lo = wp.vec2(c[0] - 0.5 * s[0], c[1] - 0.5 * s[1])
+        b.outlet_hi = wp.vec2(c[0] + 0.5 * s[0], c[1] + 0.5 * s[1])
+        b.margin = 2.0 * max(self.scene.soil.diameter, self.scene.water.spacing)
+        return b
+
+    def _make_solvers(self) -> dict:
+        m = self.scene.modules
+        solvers = {}
+        if self.soil is not None:
+            if m.dem:
+                from .dem import DemSolver
+
+                solvers["soil"] = DemSolver(self, self.soil)
+            else:
+                from .ballistic import BallisticSolver
+
+                solvers["soil"] = BallisticSolver(self, self.soil)
+        if self.water is not None:
+            from .isph import IsphSolver
+
+            solvers["water"] = IsphSolver(self, self.water)
+        if m.coupling:
+            from .coupling import CouplingSolver
+
+            solvers["coupling"] = CouplingSolver(self, solvers.get("soil"), solvers.get("water"))
+        return solvers
+
+    def _choose_dt(self):
+        """Outer step and DEM sub-steps. A requested dt above a solver's stable limit is reduced with a
+        warning when ``time.auto_dt`` is on, refused (SceneError) otherwise."""
+        t = self.scene.time
+        soil, water = self.solvers.get("soil"), self.solvers.get("water")
+        outer = water if water is not None else soil
+        if outer is None:
+            return (t.dt if t.dt > 0 else t.output_interval), 1
+        limit = outer.dt_limit()
+        dt = t.dt if t.dt > 0 else outer.dt_suggested()
+        if dt > limit:
+            msg = (f"time.dt: {dt:.4g} s exceeds the stable limit {limit:.4g} s of the "
+                   f"{'water' if outer is water else 'soil'} ({outer.limit_reason()})")
+            if not t.auto_dt or t.dt <= 0:
+                raise SceneError(f"{self.scene.scene.name}: {msg}; allowed: dt <= {limit:.4g} s, or 0 for automatic")
+            self.log(f"warning: {msg}; using {limit:.4g} s")
+            dt = limit
+        # whole steps per output frame, so frames land on exact times
+        per_frame = max(1, math.ceil(t.output_interval / dt - 1e-9))
+        dt = t.output_interval / per_frame
+        substeps = 1
+        if water is not None and soil is not None:
+            substeps = t.dem_substeps if t.dem_substeps > 0 else max(1, math.ceil(dt / soil.dt_suggested() - 1e-9))
+            if dt / substeps > soil.dt_limit():
+                raise SceneError(f"{self.scene.scene.name}: time.dem_substeps: {substeps} gives a DEM step "
+                                 f"{dt / substeps:.4g} s above the soil's stable limit {soil.dt_limit():.4g} s; "
+                                 f"allowed: >= {math.ceil(dt / soil.dt_limit())}")
+        return dt, substeps
+
+    def _speed_limit(self) -> float:
+        t = self.scene.time
+        if t.speed_limit > 0:
+            return t.speed_limit
+        ext = self.scene.domain.extent
+        gmag = float(np.linalg.norm(np.asarray(self.scene.domain.gravity)))
+        vmax0 = 0.0
+        for p in self.phases.values():
+            if p.count:
+                vmax0 = max(vmax0, float(np.abs(p.v.numpy()).max()))
+        return max(20.0 * math.sqrt(2.0 * gmag * max(ext)), 10.0 * vmax0, 1.0)
+
+    # ---- stepping -----------------------------------------------------------------------------------
+    def step(self):
+        """One outer step: device work only."""
+        dt = self.dt
+        coupling = self.solvers.get("coupling")
+        if coupling is not None:
+            coupling.step(dt, self.substeps)
+        else:
+            water = self.solvers.get("water")
+            if water is not None:
+                water.step(dt)
+            soil = self.solvers.get("soil")
+            if soil is not None:
+                sub = dt / self.substeps
+                for _ in range(self.substeps):
+                    soil.step(sub)
+        self.step_count += 1
+        self.time = self.step_count * dt  # no drift from summing dt
+        for p in self.phases.values():
+            if p.count:
+                wp.launch(gk.retire_and_check, dim=p.count,
+                          inputs=[self.boundary, p.x, p.v, p.radius, p.active, p.fields["retired_step"],
+                                  self.step_count, float(self.speed_limit), self.status],
+                          device=self.device)
+
+    def _reset_status(self):
+        s = np.full(gk.GUARD_STATUS_SIZE, gk.GUARD_NO_PARTICLE, dtype=np.int32)
+        s[0] = 0
+        self.status.assign(s)
+
+    def check_guard(self) -> GuardTrip | None:
+        """Read the guard flags (one host synchronisation). Phase is found by re-checking each phase."""
+        s = self.status.numpy()
+        if s[0] == gk.GUARD_OK:
+            return None
+        code = int(s[0])
+        idx = int(s[1 + code])
+        phase = "soil"
+        for name, p in self.phases.items():
+            if idx < p.count:
+                xv = np.concatenate([p.x.numpy()[idx], p.v.numpy()[idx]])
+                if code != gk.GUARD_NONFINITE or not np.all(np.isfinite(xv)):
+                    phase = name
+                    break
+        return GuardTrip(phase=phase, code=code, particle=idx, step=self.step_count, time=self.time)
+
+    def describe_trip(self, trip: GuardTrip) -> str:
+        what, cause = _CAUSES.get(trip.code, ("an unknown failure", "unknown"))
+        what = what.format(limit=self.speed_limit)
+        p = self.phases.get(trip.phase)
+        pid = int(p.ids.numpy()[trip.particle]) if p is not None and trip.particle < p.count else trip.particle
+        return (f"diverged at step {trip.step} (t = {trip.time:.6g} s): {trip.phase} particle {pid} has {what}; "
+                f"likely cause: {cause} (dt = {self.dt:.4g} s, {self.substeps} DEM sub-steps)")
+
+    # ---- reporting ----------------------------------------------------------------------------------
+    def frame_fields(self, names) -> dict:
+        """Host copies of the requested per-particle fields of every phase (synchronises)."""
+        out = {}
+        for phase, p in self.phases.items():
+            f = {"active": p.active.numpy()[: p.count]}
+            for n in names:
+                key = {"position": "x", "velocity": "v", "id": "ids"}.get(n, n)
+                if key in ("x", "v", "radius", "ids", "saturation", "mass") or key in p.fields:
+                    f[n] = p.array(key).numpy()[: p.count]
+            out[phase] = f
+        return out
+
+    def device_bytes(self) -> int:
+        total = sum(p.bytes() for p in self.phases.values())
+        for s in self.solvers.values():
+            total += int(getattr(s, "device_bytes", lambda: 0)())
+        return total
+
+    def stats(self) -> dict:
+        out = {}
+        for name, s in self.solvers.items():
+            st = s.stats() if hasattr(s, "stats") else {}
+            if st:
+                out[name] = st
+        return out
+
+    def run_until(self, t_end: float, *, on_frame=None, frame_every: int = 1, on_guard=None):
+        """Advance to ``t_end`` (s); ``on_frame(sim)`` is called every ``frame_every`` steps."""
+        guard_every = self.scene.time.guard_interval
+        n_total = max(0, int(round((t_end - self.time) / self.dt)))
+        t0 = _time.perf_counter()
+        for _ in range(n_total):
+            self.step()
+            due_frame = on_frame is not None and self.step_count % frame_every == 0
+            if self.step_count % guard_every == 0 or due_frame:
+                trip = self.check_guard()
+                if trip is not None:
+                    self.wall_time += _time.perf_counter() - t0
+                    raise Diverged(self.describe_trip(trip))
+                if on_guard is not None:
+                    on_guard(self)
+            if due_frame:
+                on_frame(self)
+        trip = self.check_guard()
+        self.wall_time += _time.perf_counter() - t0
+        if trip is not None:
+            raise Diverged(self.describe_trip(trip))
+
+    # ---- state for checkpoints ----------------------------------------------------------------------
+    def state_arrays(self) -> dict:
+        """Every device array needed to continue the run, keyed ``phase/name`` and ``solver/name/key``."""
+        out = {}
+        for phase, p in self.phases.items():
+            for k, a in p.state_arrays().items():
+                out[f"{phase}/{k}"] = a
+        for name, s in self.solvers.items():
+            for k, a in (s.state_arrays() if hasattr(s, "state_arrays") else {}).items():
+                out[f"solver/{name}/{k}"] = a
+        return out
+
+    def load_state(self, arrays: dict, *, time: float, step: int):
+        live = self.state_arrays()
+        missing = sorted(set(live) - set(arrays))
+        if missing:
+            raise ValueError(f"checkpoint lacks {', '.join(missing)}")
+        for k, a in live.items():
+            src = np.asarray(arrays[k])
+            if src.shape != tuple(a.shape) + (() if a.dtype in (wp.float32, wp.int32, wp.uint8, wp.float64)
+                                                else (wp.types.type_length(a.dtype),)):
+                raise ValueError(f"checkpoint array {k} has shape {src.shape}, expected {a.shape}")
+            a.assign(src)
+        self.step_count = int(step)
+        self.time = float(time)
+        for s in self.solvers.values():
+            if hasattr(s, "after_load"):
+                s.after_load()
