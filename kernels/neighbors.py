@@ -9,17 +9,19 @@ query exact and only adds candidates.
 Retired particles (``active[i] == 0``) get the key ``cell_count`` and sort past every cell: no query
 sees them.
 
-A query visits the 27 cells around a point::
+Cell ranges are built from a histogram and an exclusive scan, so every cell, empty or not, has
+``cell_start[c] <= cell_end[c] == cell_start[c + 1]``: the three x-adjacent cells of a row form one
+contiguous range of sorted slots. A query therefore walks 9 rows instead of 27 cells::
 
     c = grid_cell(grid, x)
     for dz in range(-1, 2):
         for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        ...  # filter by distance
+            rng = grid_row_range(grid, c, dy, dz)
+            for k in range(rng[0], rng[1]):
+                j = grid.sorted_ids[k]
+                ...  # filter by distance
+
+(``grid_cell_id`` + ``cell_start``/``cell_end`` per cell gives the same candidates, 27 loops.)
 """
 
 import warp as wp
@@ -55,6 +57,19 @@ def grid_cell_id(grid: Grid, c: wp.vec3i, dx: int, dy: int, dz: int):
     return (z * grid.dims[1] + y) * grid.dims[0] + x
 
 
+@wp.func
+def grid_row_range(grid: Grid, c: wp.vec3i, dy: int, dz: int):
+    """Sorted-slot range [start, end) of cells (c.x-1 .. c.x+1, c.y+dy, c.z+dz), clipped to the grid."""
+    y = c[1] + dy
+    z = c[2] + dz
+    if y < 0 or z < 0 or y >= grid.dims[1] or z >= grid.dims[2]:
+        return wp.vec2i(0, 0)
+    row = (z * grid.dims[1] + y) * grid.dims[0]
+    x0 = wp.max(c[0] - 1, 0)
+    x1 = wp.min(c[0] + 1, grid.dims[0] - 1)
+    return wp.vec2i(grid.cell_start[row + x0], grid.cell_end[row + x1])
+
+
 @wp.kernel
 def assign_cells(
     grid: Grid,
@@ -74,24 +89,17 @@ def assign_cells(
 
 
 @wp.kernel
-def find_cell_ranges(
-    keys: wp.array(dtype=wp.int32),
-    n: int,
-    cell_count: int,
-    cell_start: wp.array(dtype=wp.int32),
-    cell_end: wp.array(dtype=wp.int32),
-):
-    k = wp.tid()
-    key = keys[k]
+def cell_histogram(keys: wp.array(dtype=wp.int32), cell_count: int, counts: wp.array(dtype=wp.int32)):
+    key = keys[wp.tid()]
     if key < cell_count:
-        if k == 0:
-            cell_start[key] = k
-        elif keys[k - 1] != key:
-            cell_start[key] = k
-        if k == n - 1:
-            cell_end[key] = k + 1
-        elif keys[k + 1] != key:
-            cell_end[key] = k + 1
+        wp.atomic_add(counts, key, 1)
+
+
+@wp.kernel
+def cell_ends(cell_start: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32),
+              cell_end: wp.array(dtype=wp.int32)):
+    c = wp.tid()
+    cell_end[c] = cell_start[c] + counts[c]
 
 
 @wp.kernel
@@ -114,15 +122,13 @@ def count_neighbors(
     c = grid_cell(grid, xi)
     for dz in range(-1, 2):
         for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        if j != i:
-                            d = x[j] - xi
-                            if wp.dot(d, d) <= r2:
-                                n += 1
+            rng = grid_row_range(grid, c, dy, dz)
+            for k in range(rng[0], rng[1]):
+                j = grid.sorted_ids[k]
+                if j != i:
+                    d = x[j] - xi
+                    if wp.dot(d, d) <= r2:
+                        n += 1
     counts[i] = n
 
 

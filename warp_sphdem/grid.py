@@ -48,6 +48,7 @@ class NeighborGrid:
         self.values = wp.zeros(n2, dtype=wp.int32, device=self.device)
         self.cell_start = wp.zeros(self.cell_count, dtype=wp.int32, device=self.device)
         self.cell_end = wp.zeros(self.cell_count, dtype=wp.int32, device=self.device)
+        self.cell_counts = wp.zeros(self.cell_count, dtype=wp.int32, device=self.device)
         v = nk.Grid()
         v.lo = wp.vec3(*lo.astype(np.float32))
         v.inv_cell = 1.0 / cell
@@ -60,7 +61,7 @@ class NeighborGrid:
 
     @property
     def bytes(self) -> int:
-        return 4 * (self.keys.size + self.values.size + 2 * self.cell_count)
+        return 4 * (self.keys.size + self.values.size + 3 * self.cell_count)
 
     def build(self, x: wp.array, active: wp.array | None = None, count: int | None = None):
         n = x.shape[0] if count is None else int(count)
@@ -70,14 +71,16 @@ class NeighborGrid:
             if self._all_active is None or self._all_active.shape[0] < n:
                 self._all_active = wp.ones(max(n, 1), dtype=wp.int32, device=self.device)
             active = self._all_active
-        self.cell_start.zero_()
-        self.cell_end.zero_()
-        if n == 0:
-            return self
-        wp.launch(nk.assign_cells, dim=n, inputs=[self.view, x, active, self.cell_count, self.keys, self.values],
-                  device=self.device)
-        wp.utils.radix_sort_pairs(self.keys, self.values, n)
-        wp.launch(nk.find_cell_ranges, dim=n, inputs=[self.keys, n, self.cell_count, self.cell_start, self.cell_end],
+        self.cell_counts.zero_()
+        if n > 0:
+            wp.launch(nk.assign_cells, dim=n, inputs=[self.view, x, active, self.cell_count, self.keys, self.values],
+                      device=self.device)
+            wp.utils.radix_sort_pairs(self.keys, self.values, n)
+            wp.launch(nk.cell_histogram, dim=n, inputs=[self.keys, self.cell_count, self.cell_counts],
+                      device=self.device)
+        # exclusive scan: empty cells get start == end, and x-adjacent cells of a row are contiguous
+        wp.utils.array_scan(self.cell_counts, self.cell_start, inclusive=False)
+        wp.launch(nk.cell_ends, dim=self.cell_count, inputs=[self.cell_start, self.cell_counts, self.cell_end],
                   device=self.device)
         return self
 

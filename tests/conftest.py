@@ -1,0 +1,19 @@
+import os
+
+import pytest
+import warp as wp
+
+wp.config.quiet = True
+os.environ.setdefault("WARP_SPHDEM_QUIET", "1")
+
+
+def cuda_available() -> bool:
+    return wp.get_cuda_device_count() > 0
+
+
+DEVICES = ["cpu"] + (["cuda:0"] if cuda_available() else [])
+
+
+@pytest.fixture(params=DEVICES)
+def device(request):
+    return request.param

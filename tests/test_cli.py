@@ -1,0 +1,67 @@
+"""The installed command from an unrelated directory: list and the free-fall run with its outputs."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+
+SUMMARY_KEYS = {"scene", "device", "warp_version", "particles", "modules", "steps", "sim_time", "wall_time",
+                "particle_steps_per_s", "metrics"}
+
+
+def _cli(args, cwd):
+    return subprocess.run([sys.executable, "-m", "warp_sphdem", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_list_names_builtin_scenes(tmp_path):
+    r = _cli(["list"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "free-fall" in r.stdout and "physics:" in r.stdout and "particles:" in r.stdout
+
+
+def test_free_fall_run_outputs(tmp_path):
+    r = _cli(["run", "free-fall", "--device", "cpu", "--quiet"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    runs = list((tmp_path / "runs").iterdir())
+    assert len(runs) == 1
+    out = runs[0]
+    for name in ("scene.toml", "frames.h5", "summary.json"):
+        assert (out / name).exists(), name
+    s = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(s)
+    assert s["scene"] == "free-fall" and s["device"] == "cpu" and s["particles"]["soil"] > 0
+    assert s["modules"] == ["gravity"]
+    assert s["sim_time"] > 0 and s["steps"] > 0
+    # float32 positions over ~1 m: round-off only; a wrong integrator would be off by g dt t / 2 ~ mm
+    assert s["metrics"]["max_position_error_m"] < 2e-5
+    with h5py.File(out / "frames.h5", "r") as f:
+        frames = sorted(f["frames"])
+        assert len(frames) == s["frames"] >= 2
+        last = f["frames"][frames[-1]]
+        assert abs(last.attrs["time"] - s["sim_time"]) < 1e-9
+        assert last["soil"]["position"].shape == (s["particles"]["soil"], 3)
+        assert last["soil"]["position"].dtype == np.float32
+
+
+def test_resolved_scene_reruns(tmp_path):
+    out = tmp_path / "a"
+    r = _cli(["run", "free-fall", "--device", "cpu", "--quiet", "--resolution", "ci", "--out", str(out)], tmp_path)
+    assert r.returncode == 0, r.stderr
+    r2 = _cli(["run", str(out / "scene.toml"), "--device", "cpu", "--quiet", "--out", str(tmp_path / "b")],
+              tmp_path)
+    assert r2.returncode == 0, r2.stderr
+    a = json.loads((out / "summary.json").read_text())
+    b = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert a["steps"] == b["steps"] and a["metrics"] == b["metrics"]
+
+
+def test_out_folder_not_overwritten(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    r = _cli(["run", "free-fall", "--device", "cpu", "--quiet", "--out", str(out)], tmp_path)
+    assert r.returncode == 2 and "--out" in r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]

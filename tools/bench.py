@@ -1,0 +1,166 @@
+"""One command for every benchmark on the current device: ``python tools/bench.py``.
+
+Writes ``bench/<device>-<date>.json`` with a list ``results`` of objects holding ``name`` (starting
+``neighbors``, ``dem``, ``isph``, ``coupled``, ``warp_example_dem``, ``warp_example_sph``), ``device``,
+``particles``, ``particle_steps_per_s``, ``bytes_per_particle``, ``roofline_fraction`` (estimated bytes
+moved per particle-step x rate / copy bandwidth measured in the same run), and prints a table.
+
+Estimated bytes per particle-step are documented next to each benchmark; they count each kernel's
+loads and stores of particle data once (cache reuse of neighbour reads is assumed perfect), so the
+roofline fraction is an upper-bound style figure: 1.0 would mean streaming the data at copy speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+
+
+def _sync(device):
+    wp.synchronize_device(device)
+
+
+def timed(fn, device, repeat=5, warmup=1):
+    for _ in range(warmup):
+        fn()
+    _sync(device)
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        _sync(device)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def copy_bandwidth(device) -> float:
+    """Device copy bandwidth in bytes/s (read + write), from wp.copy of a large float32 array."""
+    n = (1 << 26) if wp.get_device(device).is_cuda else (1 << 23)
+    a = wp.zeros(n, dtype=float, device=device)
+    b = wp.zeros(n, dtype=float, device=device)
+    t = timed(lambda: wp.copy(b, a), device, repeat=10)
+    return 2.0 * 4.0 * n / t
+
+
+def lattice_points(n: int, spacing: float, jitter: float = 0.1, seed: int = 0) -> np.ndarray:
+    side = int(round(n ** (1.0 / 3.0)))
+    nz = int(np.ceil(n / (side * side)))
+    ax, ay, az = np.arange(side), np.arange(side), np.arange(nz)
+    g = np.stack(np.meshgrid(ax, ay, az, indexing="ij"), -1).reshape(-1, 3)[:n].astype(np.float64)
+    rng = np.random.default_rng(seed)
+    return ((g + rng.uniform(-jitter, jitter, g.shape)) * spacing).astype(np.float32)
+
+
+# Neighbour search: build (assign 24 B, radix sort ~4 passes x 16 B, ranges 12 B) + count pass
+# (x and id of the particle, count out: 20 B) = ~120 B per particle per build+query.
+NEIGHBOR_BYTES = 120.0
+
+
+def bench_neighbors(device, sizes, bw):
+    from warp_sphdem.grid import NeighborGrid
+    from warp_sphdem.kernels import neighbors as nk
+
+    out = []
+    d = 0.003
+    radius = 2.4 * d  # the SPH support: ~58 neighbours per particle
+    for n in sizes:
+        x = lattice_points(n, d)
+        lo, hi = x.min(0), x.max(0)
+        xa = wp.array(x, dtype=wp.vec3, device=device)
+        grid = NeighborGrid(lo, hi, radius, n, device=device)
+        counts = wp.zeros(n, dtype=wp.int32, device=device)
+        ones = wp.ones(n, dtype=wp.int32, device=device)
+
+        def sorted_grid():
+            grid.build(xa, ones)
+            wp.launch(nk.count_neighbors, dim=n, inputs=[grid.view, xa, ones, radius, counts], device=device)
+
+        t_sorted = timed(sorted_grid, device, repeat=3 if n > 1e6 else 5)
+        ref = counts.numpy().copy()
+
+        dims = max(8, min(256, int(round(n ** (1 / 3)))))
+        hg = wp.HashGrid(dims, dims, dims, device=device)
+        counts_h = wp.zeros(n, dtype=wp.int32, device=device)
+
+        def hash_grid():
+            hg.build(xa, radius)
+            wp.launch(nk.hashgrid_count_neighbors, dim=n, inputs=[hg.id, xa, radius, counts_h], device=device)
+
+        t_hash = timed(hash_grid, device, repeat=3 if n > 1e6 else 5)
+        agree = bool(np.array_equal(ref, counts_h.numpy()))
+        for name, t in (("neighbors-sorted-grid", t_sorted), ("neighbors-hashgrid", t_hash)):
+            rate = n / t
+            out.append(dict(name=f"{name}-{n}", device=str(device), particles=n, time_s=t,
+                            particle_steps_per_s=rate, bytes_per_particle=grid.bytes / n if "sorted" in name else None,
+                            neighbors_mean=float(ref.mean()), counts_agree=agree,
+                            roofline_fraction=rate * NEIGHBOR_BYTES / bw))
+        print(f"  neighbors n={n}: sorted {t_sorted * 1e3:.2f} ms, hashgrid {t_hash * 1e3:.2f} ms, agree={agree}",
+              flush=True)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--only", default="neighbors,dem,isph,coupled,warp_examples")
+    ap.add_argument("--sizes", default=None, help="comma-separated particle counts (default by device)")
+    ap.add_argument("--out", default=str(ROOT / "bench"))
+    ap.add_argument("--tag", default=None, help="file name stem (default <device>-<date>)")
+    args = ap.parse_args(argv)
+    wp.config.quiet = True
+    wp.init()
+    device = wp.get_device(args.device or ("cuda:0" if wp.get_cuda_device_count() else "cpu"))
+    gpu = device.is_cuda
+    if args.sizes:
+        sizes = [int(float(s)) for s in args.sizes.split(",")]
+    else:
+        sizes = [10_000, 100_000, 1_000_000, 4_000_000, 16_000_000] if gpu else [10_000, 100_000]
+    only = set(args.only.split(","))
+    bw = copy_bandwidth(device)
+    print(f"device {device} ({device.name}), warp {wp.__version__}, copy bandwidth {bw / 1e9:.1f} GB/s", flush=True)
+    results = []
+    if "neighbors" in only:
+        results += bench_neighbors(device, sizes, bw)
+    if "dem" in only:
+        try:
+            from bench_dem import bench_dem
+
+            results += bench_dem(str(device), sizes, 20 if gpu else 5)
+        except ImportError as e:
+            print(f"  dem benchmark unavailable: {e}")
+    if "isph" in only:
+        try:
+            from bench_isph import bench_isph
+
+            results += bench_isph(str(device), [s for s in sizes if s <= (16_000_000 if gpu else 100_000)],
+                                  10 if gpu else 3)
+        except ImportError as e:
+            print(f"  isph benchmark unavailable: {e}")
+    name = args.tag or f"{'gpu-' + device.name.replace(' ', '_') if gpu else 'cpu'}-{_dt.date.today().isoformat()}"
+    doc = dict(device=str(device), device_name=device.name, warp_version=wp.__version__,
+               copy_bandwidth_bytes_per_s=bw, date=_dt.datetime.now().isoformat(timespec="seconds"),
+               command=" ".join(sys.argv), results=results)
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    path = Path(args.out) / f"{name}.json"
+    path.write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"\n{'name':<34} {'particles':>10} {'p-steps/s':>12} {'B/particle':>11} {'roofline':>9}")
+    for r in results:
+        bpp = r.get("bytes_per_particle")
+        print(f"{r['name']:<34} {r['particles']:>10} {r['particle_steps_per_s']:>12.3e} "
+              f"{(f'{bpp:.0f}' if bpp else '-'):>11} {r.get('roofline_fraction') or 0:>9.3f}")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
