@@ -149,7 +149,7 @@ def run(opts: RunOptions) -> RunResult:
 
 
 def _run_in(opts, sim, metrics, needs, out, resume_dir, loaded, device):
-    from .checkpoint import Snapshot, load_checkpoint, save_checkpoint
+    from .checkpoint import Snapshot, prune_frames, restore_checkpoint, save_checkpoint
     from .output import FrameWriter, write_json_atomic
     from .simulation import Diverged
 
@@ -159,9 +159,9 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, loaded, device):
     if resume_dir is None:
         (out / "scene.toml").write_text(dumps(to_dict(scene)))
     else:
-        arrays, attrs = load_checkpoint(out / "checkpoint.h5")
-        sim.load_state(arrays, time=attrs["time"], step=attrs["step"])
+        restore_checkpoint(sim, out / "checkpoint.h5")
         _say(opts, f"resumed from t = {sim.time:.6g} s (step {sim.step_count})")
+        prune_frames(out / "frames.h5", sim.step_count, log=lambda m: _say(opts, m))
     frames = FrameWriter(out / "frames.h5", scene.scene.name, append=resume_dir is not None)
     if scene.output.usd:
         from .usd import UsdWriter

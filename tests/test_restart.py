@@ -1,0 +1,184 @@
+"""Checkpoints and --resume: a run to 2T equals a run to T resumed to 2T, bit for bit on the CPU; a run
+killed with SIGKILL while writing leaves a readable checkpoint and resumes from it to the same end state."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from warp_sphdem.checkpoint import load_checkpoint
+from warp_sphdem.config import load_toml
+from warp_sphdem.runner import RunOptions, run
+from warp_sphdem.scenes import builtin_scene_path
+from warp_sphdem.tomlw import dumps
+
+
+def _run(scene, out, end, *overrides, resume=None, usd=False, resolution="auto"):
+    res = run(RunOptions(scene=scene, device="cpu", out=str(out), end_time=end, resolution=resolution,
+                         overrides=tuple(overrides), quiet=True, resume=str(resume) if resume else None, usd=usd))
+    assert res.exit_code == 0
+    return res.out_dir
+
+
+def _frames(path):
+    with h5py.File(path, "r") as f:
+        return [(int(g.attrs["step"]), {ph: {n: g[ph][n][()] for n in g[ph]} for ph in g})
+                for g in (f["frames"][k] for k in sorted(f["frames"]))]
+
+
+def _assert_same_state(a_dir, b_dir):
+    a, aa = load_checkpoint(a_dir / "checkpoint.h5")
+    b, ba = load_checkpoint(b_dir / "checkpoint.h5")
+    assert aa["step"] == ba["step"] and aa["time"] == ba["time"]
+    assert set(a) == set(b)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    return a, aa
+
+
+def _assert_same_frames(a_dir, b_dir):
+    fa, fb = _frames(a_dir / "frames.h5"), _frames(b_dir / "frames.h5")
+    steps_b = [s for s, _ in fb]
+    assert steps_b == sorted(set(steps_b)), "duplicate or unordered frames after resume"
+    assert [s for s, _ in fa] == steps_b
+    for (_, x), (_, y) in zip(fa, fb):
+        for ph in x:
+            for n in x[ph]:
+                np.testing.assert_array_equal(x[ph][n], y[ph][n], err_msg=f"{ph}/{n}")
+
+
+def test_free_fall_resume_identical(tmp_path):
+    ck = "time.checkpoint_interval=0.05"
+    a = _run("free-fall", tmp_path / "a", 0.2, ck)
+    b = _run("free-fall", tmp_path / "b", 0.1, ck)
+    assert load_checkpoint(b / "checkpoint.h5")[1]["step"] == 100
+    _run(None, tmp_path / "b", 0.2, resume=b)
+    _assert_same_state(a, b)
+    _assert_same_frames(a, b)
+
+
+def test_bounce_resume_mid_contact_identical(tmp_path):
+    src = builtin_scene_path("bounce")
+    if not Path(src).exists():
+        pytest.skip("scenes/bounce.toml (DEM) not there yet")
+    raw = load_toml(src)
+    floor = raw["domain"]["lo"][2]
+    r = 0.5 * raw.get("soil", {}).get("diameter", 0.003)
+    raw["regions"][0]["points"] = [[0.0, 0.0, floor + r + 0.001]]  # a 1 mm drop keeps the test short
+    raw.pop("presets", None)
+    raw["time"]["output_interval"] = 0.0005
+    scene = tmp_path / "bounce-short.toml"
+    scene.write_text(dumps(raw))
+    t_hit = (2 * 0.001 / 9.81) ** 0.5
+    t1, t2 = t_hit + 2.5e-4, t_hit + 1.5e-3  # t1 inside the ~0.6 ms contact, t2 after the rebound
+    a = _run(str(scene), tmp_path / "a", t2, "time.checkpoint_interval=0.01")
+    b = _run(str(scene), tmp_path / "b", t1, "time.checkpoint_interval=0.01")
+    mid, _ = load_checkpoint(b / "checkpoint.h5")
+    assert mid["soil/x"][0, 2] < floor + r, "checkpoint should fall inside the contact"
+    _run(None, tmp_path / "b", t2, resume=b)
+    end, _ = _assert_same_state(a, b)
+    assert end["soil/v"][0, 2] > 0.0  # rebounded
+
+
+def test_resume_drops_late_frames_and_rebuilds_damaged_usd(tmp_path, capsys):
+    import shutil
+
+    from pxr import Usd, UsdGeom
+
+    ck = "time.checkpoint_interval=0.1"
+    a = _run("free-fall", tmp_path / "a", 0.2, ck, usd=True)
+    b = _run("free-fall", tmp_path / "b", 0.1, ck, usd=True)
+    shutil.copy(b / "checkpoint.h5", tmp_path / "ck-0.1.h5")
+    _run(None, b, 0.2, resume=b, usd=True)
+    # as if killed at t = 0.2 s before its checkpoint, while saving the stage
+    shutil.copy(tmp_path / "ck-0.1.h5", b / "checkpoint.h5")
+    usd = b / "scene.usdc"
+    usd.write_bytes(usd.read_bytes()[: usd.stat().st_size // 2])
+    capsys.readouterr()
+    res = run(RunOptions(scene=None, device="cpu", end_time=0.2, quiet=False, resume=str(b), usd=True))
+    assert res.exit_code == 0
+    assert "dropped 2 frame(s)" in capsys.readouterr().out
+    _assert_same_state(a, b)
+    _assert_same_frames(a, b)
+    assert (b / "scene.usdc.damaged").exists()
+    sa, sb = Usd.Stage.Open(str(a / "scene.usdc")), Usd.Stage.Open(str(b / "scene.usdc"))
+    pa = UsdGeom.Points(sa.GetPrimAtPath("/World/soil")).GetPointsAttr()
+    pb = UsdGeom.Points(sb.GetPrimAtPath("/World/soil")).GetPointsAttr()
+    assert pa.GetTimeSamples() == pb.GetTimeSamples() == [0.0, 1.0, 2.0, 3.0, 4.0]
+    for t in pa.GetTimeSamples():
+        np.testing.assert_array_equal(np.asarray(pa.Get(t)), np.asarray(pb.Get(t)))
+    assert sb.GetEndTimeCode() == 4.0
+
+
+SLOW_SCENE = """
+[scene]
+name = "kill-test"
+[modules]
+gravity = true
+[domain]
+lo = [-1.0, -1.0, -50.0]
+hi = [1.0, 1.0, 1.0]
+walls = []
+[time]
+end = 1000.0
+output_interval = 0.01
+dt = 0.001
+checkpoint_interval = 0.002
+[[regions]]
+phase = "soil"
+shape = "box"
+lo = [-0.05, -0.05, 0.0]
+hi = [0.05, 0.05, 0.1]
+spacing = 0.005
+velocity = [0.1, 0.0, 1.0]
+"""
+
+
+def test_sigkill_mid_write_leaves_resumable_checkpoint(tmp_path):
+    scene = tmp_path / "kill.toml"
+    scene.write_text(SLOW_SCENE)
+    out = tmp_path / "killed"
+    ck, tmp = out / "checkpoint.h5", out / "checkpoint.h5.tmp"
+    proc = subprocess.Popen([sys.executable, "-m", "warp_sphdem", "run", str(scene), "--device", "cpu", "--quiet",
+                             "--usd", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    mid_write = False
+    try:
+        deadline = time.monotonic() + 60
+        while not ck.exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.005)
+        assert ck.exists(), proc.stderr.read().decode() if proc.poll() is not None else "no checkpoint in 60 s"
+        # wait for the next checkpoint to be half written, then kill without warning
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and proc.poll() is None:
+            if tmp.exists():
+                mid_write = True
+                break
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    arrays, attrs = load_checkpoint(ck)  # readable, complete
+    assert attrs["step"] > 0 and arrays["soil/x"].shape == (8000, 3)
+    t_ck = float(attrs["time"])
+    end = round(t_ck + 0.025, 6)
+    _run(None, out, end, resume=out, usd=True)
+    ref = _run(str(scene), tmp_path / "ref", end, usd=True)
+    _assert_same_state(ref, out)
+    _assert_same_frames(ref, out)
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(out / "scene.usdc"))
+    pts = UsdGeom.Points(stage.GetPrimAtPath("/World/soil")).GetPointsAttr()
+    frames = _frames(out / "frames.h5")
+    assert len(pts.GetTimeSamples()) == len(frames)
+    np.testing.assert_array_equal(np.asarray(pts.Get(pts.GetTimeSamples()[-1])), frames[-1][1]["soil"]["position"])
+    print(f"killed {'while writing' if mid_write else 'between'} checkpoints at t = {t_ck:g} s")
