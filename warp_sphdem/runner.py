@@ -148,6 +148,20 @@ def run(opts: RunOptions) -> RunResult:
         raise
 
 
+def _replay_metrics(sim, metrics, path):
+    """Feed the frames a resumed run already wrote to fresh metric plugins, so time series continue."""
+    from .output import read_frames
+
+    t, step = sim.time, sim.step_count
+    try:
+        for ft, fstep, fields in read_frames(path):
+            sim.time, sim.step_count = ft, fstep
+            for m in metrics:
+                m.frame(sim, fields)
+    finally:
+        sim.time, sim.step_count = t, step
+
+
 def _run_in(opts, sim, metrics, needs, out, resume_dir, loaded, device):
     from .checkpoint import Snapshot, prune_frames, restore_checkpoint, save_checkpoint
     from .output import FrameWriter, write_json_atomic
@@ -163,6 +177,8 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, loaded, device):
         _say(opts, f"resumed from t = {sim.time:.6g} s (step {sim.step_count})")
         prune_frames(out / "frames.h5", sim.step_count, log=lambda m: _say(opts, m))
     frames = FrameWriter(out / "frames.h5", scene.scene.name, append=resume_dir is not None)
+    if resume_dir is not None and metrics:
+        _replay_metrics(sim, metrics, out / "frames.h5")
     if scene.output.usd:
         from .usd import UsdWriter
 
@@ -174,7 +190,7 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, loaded, device):
         f = s.frame_fields(sorted(needs))
         for m in metrics:
             m.frame(s, f)
-        keep = set(scene.output.fields) | {"active"}
+        keep = needs | {"active"}  # what the metrics read is stored too, so a resumed run can replay it
         frames.write(s.time, s.step_count, {ph: {k: v for k, v in d.items() if k in keep} for ph, d in f.items()})
         if usd is not None:
             usd.write(s.time, f)
