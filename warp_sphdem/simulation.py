@@ -216,6 +216,9 @@ class Simulation:
 
     def check_guard(self) -> GuardTrip | None:
         """Read the guard flags (one host synchronisation). Phase is found by re-checking each phase."""
+        for solver in self.solvers.values():
+            if hasattr(solver, "check"):
+                solver.check()  # e.g. DEM contact-slot overflow: raises a SceneError naming the key
         s = self.status.numpy()
         if s[0] == gk.GUARD_OK:
             return None
@@ -306,8 +309,8 @@ class Simulation:
             raise ValueError(f"checkpoint lacks {', '.join(missing)}")
         for k, a in live.items():
             src = np.asarray(arrays[k])
-            if src.shape != tuple(a.shape) + (() if a.dtype in (wp.float32, wp.int32, wp.uint8, wp.float64)
-                                                else (wp.types.type_length(a.dtype),)):
+            # vector/matrix dtypes (vec3, mat33...) add their own shape to the host array's
+            if src.shape != tuple(a.shape) + tuple(getattr(a.dtype, "_shape_", None) or ()):
                 raise ValueError(f"checkpoint array {k} has shape {src.shape}, expected {a.shape}")
             a.assign(src)
         self.step_count = int(step)

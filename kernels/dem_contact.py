@@ -1,0 +1,401 @@
+"""DEM contact forces (device code): paper section 3.4-3.5, eq. 23-28, plus the liquid bridge of eq. 29.
+
+One thread per particle gathers the forces on that particle alone from its grid neighbours and the walls
+(no atomics on forces). Both particles of a pair keep their own history slot; every operation on the
+pair is written so that thread j evaluates the exact negation of thread i's terms (``a - b`` against
+``b - a``, commutative sums), so action equals reaction bitwise and the two histories stay opposite.
+
+Contact history: ``capacity`` slots per particle, double buffered (read ``*_old``, write ``*_new``, the
+host swaps), each with the partner (particle index >= 0, ``WALL_PARTNER0 - w`` for wall ``w``, -1 empty;
+slots are compact, so the first -1 ends a list), the tangential spring displacement ``xi`` (m), and a
+bridge flag (1 once the pair has touched; kept while the pair separates, cleared at the rupture distance
+of :func:`warp_sphdem.kernels.cohesion.rupture_distance`). A particle with more contacts than slots sets
+``overflow[0] = 1`` and ``overflow[1]`` to the count; the host raises (a contact is never dropped
+silently: forces beyond the capacity are still applied, only without history).
+
+Walls: the faces of the domain box that are solid (``Boundary.open_faces``), the floor except over the
+outlet (:func:`guard.in_outlet` at the particle centre; the edge of the opening is not a contact), and
+vertical cylinders (``schema.CylinderWall``) that move up at ``lift_speed`` from ``lift_start``. Walls
+have infinite mass (``m_eff = m_i``) and their own friction and restitution.
+"""
+
+import warp as wp
+
+# forward only: no adjoints are needed, and they triple the CPU compile time
+wp.set_module_options({"enable_backward": False})
+
+from .cohesion import liquid_bridge_force, rupture_distance
+from .guard import Boundary, face_open, in_outlet
+from .neighbors import Grid, grid_cell, grid_cell_id
+
+WALL_PARTNER0 = -2  # box face f -> -2 - f (f = 0..5: x-, x+, y-, y+, z-, z+); cylinder c -> -8 - c
+CYL_PARTNER0 = -8
+
+
+@wp.struct
+class ContactParams:
+    k_n: float  # N/m, normal spring (eq. 24)
+    kt_ratio: float  # k_t / k_n
+    ln_e: float  # ln of the particle-particle restitution (eq. 26)
+    ln_e_wall: float  # ln of the wall restitution
+    mu: float  # particle-particle Coulomb coefficient (eq. 25)
+    mu_wall: float  # box walls
+    rolling: float  # Fukumoto lambda (eq. 28); 0 switches rolling friction off
+    capacity: int  # history slots per particle
+    cohesion: int  # 1: liquid bridges (eq. 29)
+    kappa: float  # eq. 29 conversion factor
+    water_content: float  # kg water / kg solids
+    density_ratio: float  # rho_s / rho_w
+    contact_angle: float  # rad
+    surface_tension: float  # N/m
+    saturated_factor: float  # cohesion of saturated soil relative to dry-unsaturated (section 5.2)
+    bridge_search: float  # m, largest rupture distance: gaps beyond it never hold a bridge
+
+
+@wp.func
+def damping_coefficient(ln_e: float, k: float, m_eff: float):
+    """Normal dashpot eta (paper eq. 26) in N s/m that gives restitution e = exp(ln_e) to a linear
+    spring k with the pair's effective mass m_eff = m_i m_j / (m_i + m_j) (m_i against a wall).
+
+    eta = -2 ln(e) sqrt(k m_eff / (ln^2 e + pi^2)). The paper prints 2 m_i m_j / (m_i + m_j) under the
+    root, which is the particle mass of an equal pair; with that the restitution of a pair would not be
+    e, so the effective mass is used (the form of Tsuji et al. 1992 / Cundall & Strack 1979)."""
+    return -2.0 * ln_e * wp.sqrt(k * m_eff / (ln_e * ln_e + wp.pi * wp.pi))
+
+
+@wp.func
+def effective_mass(m_i: float, m_j: float):
+    """m_i m_j / (m_i + m_j) in kg; a non-positive m_j marks an immovable partner (wall, fixed particle)."""
+    if m_j <= 0.0:
+        return m_i
+    return m_i * m_j / (m_i + m_j)
+
+
+@wp.func
+def normal_force(k: float, eta: float, overlap: float, vn: float):
+    """Signed normal force magnitude in N, positive repulsive (paper eq. 24): k delta + eta v_n, with v_n
+    the approach speed (m/s). Slightly tensile at the end of a damped contact: that is what makes eq. 26
+    exact; the friction and rolling laws use only its compressive part."""
+    return k * overlap + eta * vn
+
+
+@wp.func
+def onset_approach_speed(vn: float, overlap: float, dt: float, new_contact: int):
+    """Approach speed (m/s) for the dashpot. In the first step of a contact only the part of the step
+    spent overlapping counts (at most overlap / dt): the contact began inside the step, and charging the
+    whole step's dashpot impulse biases the restitution by O(zeta omega dt)."""
+    if new_contact != 0 and vn > 0.0 and vn * dt > overlap:
+        return overlap / dt
+    return vn
+
+
+@wp.func
+def rotate_history(xi: wp.vec3, n: wp.vec3):
+    """Project the stored tangential displacement (m) onto the current tangent plane (normal n) keeping
+    its length, so a rotating contact keeps its spring (Luding 2008, Granular Matter 10:235, sec. 2.2)."""
+    l0 = wp.length(xi)
+    t = xi - n * wp.dot(n, xi)
+    l1 = wp.length(t)
+    if l1 > 0.0:
+        return t * (l0 / l1)
+    return wp.vec3(0.0)
+
+
+@wp.func
+def tangential_spring(xi: wp.vec3, vt: wp.vec3, kt: float, etat: float, fn: float, mu: float, dt: float):
+    """Cundall & Strack (1979, Geotechnique 29:47) tangential spring-dashpot with Coulomb cap (the
+    standard form of paper eq. 25). ``xi`` is the rotated history (m), ``vt`` the tangential slip velocity
+    of this particle relative to the partner at the contact (m/s), ``fn`` >= 0 the normal force (N).
+
+    Returns (force on this particle in N, updated history in m). While |F_t| > mu F_n the contact slides:
+    the force is capped and the spring is reset to the length that gives exactly the capped force."""
+    xi1 = xi + vt * dt
+    f = -kt * xi1 - etat * vt
+    cap = mu * fn
+    fl = wp.length(f)
+    if fl > cap:
+        if fl > 0.0:
+            f = f * (cap / fl)
+        else:
+            f = wp.vec3(0.0)
+        if kt > 0.0:
+            xi1 = -(f + etat * vt) / kt
+        else:
+            xi1 = wp.vec3(0.0)
+    return f, xi1
+
+
+@wp.func
+def rolling_moment(rolling: float, radius: float, cap_height: float, fn: float):
+    """Magnitude (N m) of the Fukumoto et al. rolling resistance (paper eq. 28): lambda sqrt(L (2 r - L))
+    |F_n|, with L the overlap cap height of this particle; it acts against the particle's spin and is
+    applied by the integrator so that it can stop the spin but never reverse it."""
+    L = wp.min(wp.max(cap_height, 0.0), radius)
+    return rolling * wp.sqrt(L * (2.0 * radius - L)) * wp.max(fn, 0.0)
+
+
+@wp.func
+def bridge_volume(r_i: float, r_j: float, n_i: int, n_j: int, water_content: float, density_ratio: float):
+    """Liquid volume of one bridge in m^3 (placeholder rule, to be replaced by the cohesion model): each
+    particle holds water_content * V_solid * rho_s / rho_w of liquid, shared equally among its n bridges,
+    and a bridge gets half of each partner's share."""
+    vi = water_content * density_ratio * (4.0 / 3.0) * wp.pi * r_i * r_i * r_i / float(wp.max(n_i, 1))
+    vj = water_content * density_ratio * (4.0 / 3.0) * wp.pi * r_j * r_j * r_j / float(wp.max(n_j, 1))
+    return 0.5 * (vi + vj)
+
+
+@wp.func
+def saturation_factor(saturation: float, saturated_factor: float):
+    """Cohesion scale of a particle: 1 when unsaturated, ``saturated_factor`` when saturated (sec. 5.2)."""
+    return 1.0 - saturation * (1.0 - saturated_factor)
+
+
+@wp.func
+def find_slot(partner_old: wp.array(dtype=wp.int32), base: int, capacity: int, who: int):
+    for s in range(capacity):
+        p = partner_old[base + s]
+        if p == who:
+            return s
+        if p == -1:
+            return -1
+    return -1
+
+
+@wp.kernel
+def contact_forces(
+    grid: Grid,
+    bnd: Boundary,
+    cp: ContactParams,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    omega: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    mass: wp.array(dtype=float),
+    active: wp.array(dtype=wp.int32),
+    fixed: wp.array(dtype=wp.int32),
+    saturation: wp.array(dtype=float),
+    cyl_a: wp.array(dtype=wp.vec4),  # cx, cy (m), radius (m), friction
+    cyl_b: wp.array(dtype=wp.vec4),  # base (m), height (m), lift_start (s), lift_speed (m/s)
+    n_cyl: int,
+    time: wp.array(dtype=wp.float64),  # s, time at the start of this step
+    dt: float,
+    partner_old: wp.array(dtype=wp.int32),
+    xi_old: wp.array(dtype=wp.vec3),
+    flag_old: wp.array(dtype=wp.int32),
+    nbridge_old: wp.array(dtype=wp.int32),
+    partner_new: wp.array(dtype=wp.int32),
+    xi_new: wp.array(dtype=wp.vec3),
+    flag_new: wp.array(dtype=wp.int32),
+    nbridge_new: wp.array(dtype=wp.int32),
+    force: wp.array(dtype=wp.vec3),
+    torque: wp.array(dtype=wp.vec3),
+    roll: wp.array(dtype=float),
+    overflow: wp.array(dtype=wp.int32),
+):
+    tid = wp.tid()
+    i = grid.sorted_ids[tid]
+    C = cp.capacity
+    base = i * C
+    if active[i] == 0 or fixed[i] != 0:
+        for s in range(C):
+            partner_new[base + s] = -1
+        force[i] = wp.vec3(0.0)
+        torque[i] = wp.vec3(0.0)
+        roll[i] = 0.0
+        nbridge_new[i] = 0
+        return
+    xi_ = x[i]
+    vi = v[i]
+    wi = omega[i]
+    ri = radius[i]
+    mi = mass[i]
+    kn = cp.k_n
+    kt = cp.kt_ratio * kn
+    f = wp.vec3(0.0)
+    tq = wp.vec3(0.0)
+    mroll = float(0.0)
+    count = int(0)
+    nbr = int(0)
+    reach = 2.0 * ri + cp.bridge_search
+    fi_sat = saturation_factor(saturation[i], cp.saturated_factor)
+
+    c = grid_cell(grid, xi_)
+    for dz in range(-1, 2):
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                cid = grid_cell_id(grid, c, dx, dy, dz)
+                if cid >= 0:
+                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
+                        j = grid.sorted_ids[k]
+                        if j == i:
+                            continue
+                        d = x[j] - xi_
+                        rj = radius[j]
+                        dist2 = wp.dot(d, d)
+                        lim = ri + rj + cp.bridge_search
+                        if dist2 >= lim * lim or dist2 == 0.0:
+                            continue
+                        dist = wp.sqrt(dist2)
+                        n = d / dist
+                        gap = dist - (ri + rj)
+                        s_old = find_slot(partner_old, base, C, j)
+                        touched = int(0)
+                        xi = wp.vec3(0.0)
+                        if s_old >= 0:
+                            touched = flag_old[base + s_old]
+                            xi = xi_old[base + s_old]
+                        keep = gap < 0.0
+                        fcoh = float(0.0)
+                        if cp.cohesion != 0 and touched != 0 and gap >= 0.0:
+                            vol = bridge_volume(ri, rj, nbridge_old[i], nbridge_old[j], cp.water_content,
+                                                cp.density_ratio)
+                            if gap <= rupture_distance(vol, cp.contact_angle):
+                                keep = True
+                        if not keep:
+                            continue
+                        mj = mass[j]
+                        if fixed[j] != 0:
+                            mj = 0.0
+                        meff = effective_mass(mi, mj)
+                        if cp.cohesion != 0 and (touched != 0 or gap < 0.0):
+                            vol = bridge_volume(ri, rj, nbridge_old[i], nbridge_old[j], cp.water_content,
+                                                cp.density_ratio)
+                            fs = 0.5 * (fi_sat + saturation_factor(saturation[j], cp.saturated_factor))
+                            fcoh = cp.kappa * fs * liquid_bridge_force(ri, rj, gap, vol, cp.contact_angle,
+                                                                       cp.surface_tension)
+                            f += n * fcoh
+                        if gap < 0.0:
+                            overlap = -gap
+                            vrel = vi - v[j] + wp.cross(wi * ri + omega[j] * rj, n)
+                            vn = wp.dot(vrel, n)
+                            vt = vrel - n * vn
+                            eta = damping_coefficient(cp.ln_e, kn, meff)
+                            vn_d = onset_approach_speed(vn, overlap, dt, wp.where(s_old < 0 or touched == 0, 1, 0))
+                            fn = normal_force(kn, eta, overlap, vn_d)
+                            f -= n * fn
+                            ft, xi = tangential_spring(rotate_history(xi, n), vt, kt,
+                                                       eta * wp.sqrt(cp.kt_ratio), wp.max(fn, 0.0), cp.mu, dt)
+                            f += ft
+                            tq += wp.cross(n * ri, ft)
+                            if cp.rolling > 0.0:
+                                mroll += rolling_moment(cp.rolling, ri, overlap * rj / (ri + rj), fn)
+                            touched = 1
+                        else:
+                            xi = wp.vec3(0.0)
+                        if count < C:
+                            partner_new[base + count] = j
+                            xi_new[base + count] = xi
+                            flag_new[base + count] = touched
+                        count += 1
+                        if touched != 0:
+                            nbr += 1
+
+    # box faces: the plane of face f at lo[a] (f even) or hi[a] (f odd); normal n points into the wall
+    ln_w = cp.ln_e_wall
+    eta_w = damping_coefficient(ln_w, kn, mi)
+    for fc in range(6):
+        if face_open(bnd, fc):
+            continue
+        a = fc // 2
+        n = wp.vec3(0.0)
+        dist = float(0.0)
+        if fc % 2 == 0:
+            n[a] = -1.0
+            dist = xi_[a] - bnd.lo[a]
+        else:
+            n[a] = 1.0
+            dist = bnd.hi[a] - xi_[a]
+        if dist >= ri:
+            continue
+        if fc == 4 and bnd.outlet != 0 and (dist < 0.0 or in_outlet(bnd, xi_, 0.0)):
+            # over the opening, or already below the floor plane and leaving through it
+            continue
+        who = WALL_PARTNER0 - fc
+        s_old = find_slot(partner_old, base, C, who)
+        xi = wp.vec3(0.0)
+        if s_old >= 0:
+            xi = xi_old[base + s_old]
+        overlap = ri - dist
+        vrel = vi + wp.cross(wi * ri, n)
+        vn = wp.dot(vrel, n)
+        vt = vrel - n * vn
+        fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, wp.where(s_old < 0, 1, 0)))
+        f -= n * fn
+        ft, xi = tangential_spring(rotate_history(xi, n), vt, kt, eta_w * wp.sqrt(cp.kt_ratio),
+                                   wp.max(fn, 0.0), cp.mu_wall, dt)
+        f += ft
+        tq += wp.cross(n * ri, ft)
+        if cp.rolling > 0.0:
+            mroll += rolling_moment(cp.rolling, ri, overlap, fn)
+        if count < C:
+            partner_new[base + count] = who
+            xi_new[base + count] = xi
+            flag_new[base + count] = 1
+        count += 1
+
+    # vertical cylinders, two-sided: contact with the wall sheet at radius R while the centre is within
+    # its current height span
+    t = float(time[0])
+    for ic in range(n_cyl):
+        ca = cyl_a[ic]
+        cb = cyl_b[ic]
+        lift = wp.max(t - cb[2], 0.0) * cb[3]
+        zb = cb[0] + lift
+        if xi_[2] < zb or xi_[2] > zb + cb[1]:
+            continue
+        hx = xi_[0] - ca[0]
+        hy = xi_[1] - ca[1]
+        rho = wp.sqrt(hx * hx + hy * hy)
+        if rho <= 0.0:
+            continue
+        n = wp.vec3(hx / rho, hy / rho, 0.0)
+        dist = ca[2] - rho
+        if dist < 0.0:
+            n = -n
+            dist = -dist
+        if dist >= ri:
+            continue
+        who = CYL_PARTNER0 - ic
+        s_old = find_slot(partner_old, base, C, who)
+        xi = wp.vec3(0.0)
+        if s_old >= 0:
+            xi = xi_old[base + s_old]
+        overlap = ri - dist
+        vwall = wp.vec3(0.0, 0.0, wp.where(t > cb[2], cb[3], 0.0))
+        vrel = vi - vwall + wp.cross(wi * ri, n)
+        vn = wp.dot(vrel, n)
+        vt = vrel - n * vn
+        fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, wp.where(s_old < 0, 1, 0)))
+        f -= n * fn
+        ft, xi = tangential_spring(rotate_history(xi, n), vt, kt, eta_w * wp.sqrt(cp.kt_ratio),
+                                   wp.max(fn, 0.0), ca[3], dt)
+        f += ft
+        tq += wp.cross(n * ri, ft)
+        if cp.rolling > 0.0:
+            mroll += rolling_moment(cp.rolling, ri, overlap, fn)
+        if count < C:
+            partner_new[base + count] = who
+            xi_new[base + count] = xi
+            flag_new[base + count] = 1
+        count += 1
+
+    for s in range(count, C):
+        partner_new[base + s] = -1
+    if count > C:
+        wp.atomic_max(overflow, 0, 1)
+        wp.atomic_max(overflow, 1, count)
+    force[i] = f
+    torque[i] = tq
+    roll[i] = mroll
+    nbridge_new[i] = nbr
+
+
+@wp.kernel
+def clear_slots(partner: wp.array(dtype=wp.int32)):
+    partner[wp.tid()] = -1
+
+
+@wp.kernel
+def max_rupture_distance(volume: float, contact_angle: float, out: wp.array(dtype=float)):
+    """Evaluates the cohesion model's rupture distance (m) once, for the neighbour-search reach."""
+    out[0] = rupture_distance(volume, contact_angle)

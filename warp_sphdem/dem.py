@@ -1,0 +1,245 @@
+"""DEM soil solver (paper section 3.4-3.6): host orchestration of :mod:`kernels.dem_contact` and
+:mod:`kernels.dem_integrate`.
+
+One step (device work only, fixed launch sequence, no allocation): rebuild the neighbour grid, gather
+the contact forces of each particle (history read from the *old* slot buffers, written to the *new*),
+integrate, swap the slot buffers. Because the buffers swap, a CUDA graph should capture an even number of
+steps. The contact-slot overflow flag is read on the host by :meth:`DemSolver.check` (called at guard
+checks) and :meth:`stats`, which raise :class:`ContactOverflow`.
+
+Time step. For a linear spring k between masses with effective mass m_eff the contact lasts
+t_c = pi sqrt(m_eff / k) (undamped); we take the smallest pair mass (two of the lightest particles,
+m_eff = m_min / 2) and the stiffer of the normal and tangential springs. ``dt_suggested = t_c / N`` with
+N = ``time.dem_steps_per_contact`` (default 20). ``dt_limit = t_c / 5``: symplectic Euler on one undamped
+linear contact is stable for omega dt < 2, i.e. dt < 0.64 t_c, but a particle squeezed between several
+contacts feels a stiffer effective spring (about twice as stiff for a particle in a column, omega up by
+sqrt(2)) and the dashpot shrinks the stable range, while the contact itself is only resolved by a handful of
+steps; t_c / 5 keeps a factor of about 2 from the single-contact bound and still samples a contact with 5
+steps. The restitution error of a resolved contact is first order in dt (about 1 % at N = 500 for
+e = 0.1, a few % at N = 20): scenes that measure e should raise N.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from .config import SceneError
+from .grid import NeighborGrid
+from .kernels import dem_contact as dc
+from .kernels import dem_integrate as di
+
+__all__ = ["DemSolver", "ContactOverflow"]
+
+
+class ContactOverflow(SceneError):
+    """A particle had more contacts than ``soil.contact_capacity`` history slots."""
+
+
+def _ln_e(e: float, key: str) -> float:
+    if not (0.0 < e <= 1.0):
+        raise SceneError(f"{key}: {e:g} is out of range; allowed: 0 < e <= 1 (or -1 for the soil's)")
+    return math.log(e)
+
+
+class DemSolver:
+    """Spring-dashpot DEM with tangential history, rotation, rolling friction and walls for one phase."""
+
+    rotation = True  # False freezes rotation (a sliding block instead of a sphere); validation only
+
+    def __init__(self, sim, particles):
+        self.sim = sim
+        self.p = p = particles
+        sc = sim.scene
+        soil, dom, mods = sc.soil, sc.domain, sc.modules
+        dev = p.device
+        self.device = dev
+        n = max(p.count, 1)
+        C = int(soil.contact_capacity)
+        self.capacity = C
+
+        self.omega = p.add_field("omega", wp.vec3, state=True)
+        e_wall = dom.wall_restitution if dom.wall_restitution >= 0.0 else soil.restitution
+        if 0.0 <= dom.wall_restitution < 0.01:
+            raise SceneError(f"{sc.scene.name}: domain.wall_restitution: {dom.wall_restitution:g} is out of range; "
+                             f"allowed: -1 (the soil's) or 0.01 .. 1")
+        self.e_wall = float(e_wall)
+
+        r = p.radius.numpy()[: p.count] if p.count else np.array([0.5 * soil.diameter], np.float32)
+        m = p.mass.numpy()[: p.count] if p.count else np.array([soil.density * math.pi / 6 * soil.diameter ** 3])
+        self.r_max = float(r.max())
+        self.m_min = float(m.min())
+
+        # largest possible bridge: a particle of r_max with a single bridge
+        vol_max = 0.0
+        if mods.cohesion:
+            vol_max = soil.water_content * (soil.density / sim.scene.water.density) * (4.0 / 3.0) * math.pi * self.r_max ** 3
+        out = wp.zeros(1, dtype=float, device=dev)
+        wp.launch(dc.max_rupture_distance, dim=1, inputs=[float(vol_max), float(soil.contact_angle), out], device=dev)
+        self.bridge_search = float(out.numpy()[0]) if mods.cohesion else 0.0
+
+        cp = dc.ContactParams()
+        cp.k_n = float(soil.stiffness)
+        cp.kt_ratio = float(soil.tangential_stiffness_ratio)
+        cp.ln_e = _ln_e(soil.restitution, "soil.restitution")
+        cp.ln_e_wall = _ln_e(self.e_wall, "domain.wall_restitution")
+        cp.mu = float(soil.friction)
+        cp.mu_wall = float(dom.wall_friction)
+        cp.rolling = float(soil.rolling_friction) if mods.rolling_friction else 0.0
+        cp.capacity = C
+        cp.cohesion = 1 if mods.cohesion else 0
+        cp.kappa = float(soil.kappa)
+        cp.water_content = float(soil.water_content)
+        cp.density_ratio = float(soil.density / sim.scene.water.density)
+        cp.contact_angle = float(soil.contact_angle)
+        cp.surface_tension = float(soil.surface_tension)
+        cp.saturated_factor = float(soil.saturated_cohesion_factor)
+        cp.bridge_search = float(self.bridge_search)
+        self.params = cp
+
+        cyl = dom.cylinders
+        a = [[c.center[0], c.center[1], c.radius, c.friction] for c in cyl] or [[0.0, 0.0, 1.0, 0.0]]
+        b = [[c.base, c.height, c.lift_start, c.lift_speed] for c in cyl] or [[0.0, 0.0, 0.0, 0.0]]
+        self.cyl_a = wp.array(np.asarray(a, np.float32), dtype=wp.vec4, device=dev)
+        self.cyl_b = wp.array(np.asarray(b, np.float32), dtype=wp.vec4, device=dev)
+        self.n_cyl = len(cyl)
+
+        # history slots, double buffered
+        self.partner = [wp.full(n * C, -1, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.xi = [wp.zeros(n * C, dtype=wp.vec3, device=dev) for _ in range(2)]
+        self.flag = [wp.zeros(n * C, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.nbridge = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.cur = 0
+        self.force = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.torque = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.roll = wp.zeros(n, dtype=float, device=dev)
+        self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.time = wp.zeros(1, dtype=wp.float64, device=dev)
+
+        self.cell_size = 2.0 * self.r_max + self.bridge_search + 0.05 * self.r_max
+        self.grid = NeighborGrid(dom.lo, dom.hi, self.cell_size, n, device=dev)
+        self._checked_step = -1
+
+    # ---- time step ------------------------------------------------------------------------------------
+    def contact_time(self) -> float:
+        """t_c = pi sqrt(m_eff / k) in s for the lightest pair and the stiffer spring."""
+        soil = self.sim.scene.soil
+        k = soil.stiffness * max(1.0, soil.tangential_stiffness_ratio)
+        return math.pi * math.sqrt(0.5 * self.m_min / k)
+
+    def dt_suggested(self) -> float:
+        return self.contact_time() / self.sim.scene.time.dem_steps_per_contact
+
+    def dt_limit(self) -> float:
+        return self.contact_time() / 5.0
+
+    def limit_reason(self) -> str:
+        return f"contact time t_c = {self.contact_time():.4g} s, dt <= t_c / 5"
+
+    # ---- step -------------------------------------------------------------------------------------------
+    def step(self, dt: float):
+        p = self.p
+        if p.count == 0:
+            return
+        o, nw = self.cur, 1 - self.cur
+        self.grid.build(p.x, p.active, p.count)
+        wp.launch(dc.contact_forces, dim=p.count,
+                  inputs=[self.grid.view, self.sim.boundary, self.params, p.x, p.v, self.omega, p.radius, p.mass,
+                          p.active, p.fixed, p.saturation, self.cyl_a, self.cyl_b, self.n_cyl, self.time, float(dt),
+                          self.partner[o], self.xi[o], self.flag[o], self.nbridge[o],
+                          self.partner[nw], self.xi[nw], self.flag[nw], self.nbridge[nw],
+                          self.force, self.torque, self.roll, self.overflow],
+                  device=self.device)
+        wp.launch(di.integrate, dim=p.count,
+                  inputs=[p.x, p.v, self.omega, p.radius, p.mass, p.active, p.fixed, self.force, self.torque,
+                          self.roll, self.sim.gravity, 1 if self.rotation else 0, float(dt), self.time],
+                  device=self.device)
+        self.cur = nw
+
+    # ---- host side --------------------------------------------------------------------------------------
+    def check(self):
+        """Raise :class:`ContactOverflow` if any particle had more contacts than slots (host sync)."""
+        ov = self.overflow.numpy()
+        if ov[0]:
+            C = self.capacity
+            raise ContactOverflow(
+                f"{self.sim.scene.scene.name}: soil.contact_capacity: {C} history slots overflowed "
+                f"(a particle had {int(ov[1])} contacts by step {self.sim.step_count}); allowed: 4 .. 64, "
+                f"set at least {int(ov[1])}")
+
+    def contact_counts(self) -> np.ndarray:
+        part = self.partner[self.cur].numpy()[: self.p.count * self.capacity].reshape(-1, self.capacity)
+        return (part != -1).sum(axis=1)
+
+    def stats(self) -> dict:
+        self.check()
+        p = self.p
+        if p.count == 0:
+            return {}
+        cnt = self.contact_counts()
+        live = p.active.numpy()[: p.count] != 0
+        w = self.omega.numpy()[: p.count]
+        return {
+            "contacts_mean": float(cnt[live].mean()) if live.any() else 0.0,
+            "contacts_max": int(cnt.max()),
+            "contact_capacity": self.capacity,
+            "retired": int((~live).sum()),
+            "omega_max": float(np.linalg.norm(w[live], axis=1).max()) if live.any() else 0.0,
+        }
+
+    def state_arrays(self) -> dict:
+        c = self.cur
+        return {"contact_partner": self.partner[c], "contact_xi": self.xi[c], "contact_flag": self.flag[c],
+                "bridge_count": self.nbridge[c], "time": self.time}
+
+    def after_load(self):
+        self.overflow.zero_()
+
+    def device_bytes(self) -> int:
+        arrs = self.partner + self.xi + self.flag + self.nbridge + [self.force, self.torque, self.roll, self.overflow,
+                                                                    self.time, self.cyl_a, self.cyl_b]
+        return int(sum(a.capacity for a in arrs)) + int(self.grid.bytes)
+
+    def energy(self) -> dict:
+        """Mechanical energy in J (host, O(N^2) in the pair search: for tests with a few hundred particles):
+        translational and rotational kinetic, gravitational (relative to z = 0 along the gravity vector) and
+        the elastic energy of the normal and tangential springs of particle and wall contacts."""
+        p = self.p
+        n = p.count
+        live = p.active.numpy()[:n] != 0
+        x = p.x.numpy()[:n].astype(np.float64)
+        v = p.v.numpy()[:n].astype(np.float64)
+        w = self.omega.numpy()[:n].astype(np.float64)
+        r = p.radius.numpy()[:n].astype(np.float64)
+        m = p.mass.numpy()[:n].astype(np.float64)
+        g = np.array([self.sim.gravity[0], self.sim.gravity[1], self.sim.gravity[2]], np.float64)
+        soil = self.sim.scene.soil
+        k, kt = soil.stiffness, soil.stiffness * soil.tangential_stiffness_ratio
+        ke = 0.5 * (m * (v ** 2).sum(1))[live].sum()
+        kr = 0.5 * (0.4 * m * r * r * (w ** 2).sum(1))[live].sum()
+        pe = -(m * (x @ g))[live].sum()
+        el = 0.0
+        idx = np.nonzero(live)[0]
+        for a in idx:
+            d = np.linalg.norm(x[idx] - x[a], axis=1)
+            ov = r[idx] + r[a] - d
+            ov[idx == a] = 0.0
+            el += 0.25 * k * (np.maximum(ov, 0.0) ** 2).sum()  # half of each pair per side
+        b = self.sim.boundary
+        lo, hi = np.array([b.lo[0], b.lo[1], b.lo[2]]), np.array([b.hi[0], b.hi[1], b.hi[2]])
+        for f in range(6):
+            if (b.open_faces >> f) & 1:
+                continue
+            a = f // 2
+            dist = (x[idx, a] - lo[a]) if f % 2 == 0 else (hi[a] - x[idx, a])
+            el += 0.5 * k * (np.maximum(r[idx] - dist, 0.0) ** 2).sum()
+        xi = self.xi[self.cur].numpy()[: n * self.capacity].reshape(n, self.capacity, 3).astype(np.float64)
+        part = self.partner[self.cur].numpy()[: n * self.capacity].reshape(n, self.capacity)
+        s2 = (xi ** 2).sum(-1)
+        wall = part < -1
+        pair = part >= 0
+        et = 0.5 * kt * (s2 * wall)[live].sum() + 0.25 * kt * (s2 * pair)[live].sum()
+        return {"kinetic": float(ke), "rotational": float(kr), "gravity": float(pe), "elastic": float(el + et),
+                "total": float(ke + kr + pe + el + et)}
