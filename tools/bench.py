@@ -109,6 +109,28 @@ def bench_neighbors(device, sizes, bw):
     return out
 
 
+def bench_warp_example_dem(device, frames=10):
+    """Warp's own warp.examples.core.example_dem (no contact history, rotation or rolling friction; its
+    HashGrid is rebuilt per frame, its 64 sub-steps per frame graph-captured), per particle-step."""
+    from warp.examples.core import example_dem
+
+    with wp.ScopedDevice(device):
+        ex = example_dem.Example(stage_path=None)
+        ex.step()  # compile, capture
+        _sync(device)
+        t0 = time.perf_counter()
+        for _ in range(frames):
+            ex.step()
+        _sync(device)
+        t = time.perf_counter() - t0
+    n = len(ex.points)
+    steps = frames * ex.sim_substeps
+    bytes_per_particle = sum(a.capacity for a in (ex.x, ex.v, ex.f)) / n
+    return dict(name=f"warp_example_dem-{n}", device=str(device), particles=n, steps=steps,
+                particle_steps_per_s=n * steps / t, sim_seconds_per_wall_second=frames * ex.frame_dt / t,
+                bytes_per_particle=bytes_per_particle, roofline_fraction=None)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--device", default=None)
@@ -138,6 +160,18 @@ def main(argv=None):
             results += bench_dem(str(device), sizes, 20 if gpu else 5)
         except ImportError as e:
             print(f"  dem benchmark unavailable: {e}")
+    if "warp_examples" in only:
+        try:
+            results.append(bench_warp_example_dem(device, frames=10 if gpu else 1))
+            print(f"  warp example_dem: {results[-1]['particle_steps_per_s']:.3e} particle-steps/s", flush=True)
+        except Exception as e:  # the reference must not sink the run
+            print(f"  warp example_dem failed: {e}")
+        try:
+            from bench_isph import bench_warp_example_sph
+
+            results.append(bench_warp_example_sph(str(device)))
+        except Exception as e:
+            print(f"  warp example_sph unavailable: {e}")
     if "isph" in only:
         try:
             from bench_isph import bench_isph
