@@ -1,0 +1,313 @@
+"""Pressure Poisson equation of the stabilised ISPH (paper eq. 19), assembled and applied on the device.
+
+The discrete equation at a water particle i is eq. 14 applied to P,
+
+    sum_j c_ij (P_i - P_j) = C_r/eps (rho_f/dt <div v*_i> + alpha (eps rho_f - <rho_i>)/dt^2),
+
+with c_ij <= 0 from :func:`laplacian_coefficient`. We solve K P = b with K = -L (symmetric positive
+definite once Dirichlet rows exist), so conjugate gradients applies:
+
+- free-surface particles (number-density criterion, see ``sph_predictor``) and retired ones are
+  Dirichlet rows P = 0 (identity row, no column coupling: neighbours add |c_ij| to their diagonal only);
+- wall/dummy neighbours carry P_w = max(P_i + offset, 0) (:func:`wall_pressure_offset`): where
+  P_i + offset > 0 they add the known offset to b (a Neumann condition; Asai et al. 2012), elsewhere
+  (walls above the water line) they are P = 0 neighbours and add |c_iw| to K_ii; the branch is chosen
+  with the previous step's P_i (first step: the offset branch), so the system stays linear and SPD;
+- a closed box has no free surface and K has the constant null space; then the first active particle
+  (lowest index) is pinned to P = 0, i.e. pressure is gauge pressure relative to it.
+
+``ppe_matvec`` is the matrix-free product z = alpha K x + beta y for ``warp.optim.linear.LinearOperator``;
+``ppe_assemble_ell`` stores K's off-diagonal entries per row (fixed capacity) for ``ell_matvec`` and for
+building a ``warp.sparse`` BSR matrix; the host measures which is faster.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})  # forward only: halves compile time
+
+from .neighbors import Grid, grid_cell, grid_cell_id
+from .sph_kernel import (SphParams, divergence_pair, grad_w, inertial_coefficient, laplacian_coefficient,
+                         wall_pressure_offset)
+
+
+@wp.func
+def is_dirichlet(i: int, active: wp.array(dtype=wp.int32), free_surface: wp.array(dtype=wp.int32),
+                 fs_count: wp.array(dtype=wp.int32), pin: wp.array(dtype=wp.int32)):
+    if active[i] == 0 or free_surface[i] != 0:
+        return 1
+    if fs_count[0] == 0 and i == pin[0]:
+        return 1
+    return 0
+
+
+@wp.kernel
+def mark_dirichlet(
+    prm: SphParams,
+    active: wp.array(dtype=wp.int32),
+    free_surface: wp.array(dtype=wp.int32),
+    fs_count: wp.array(dtype=wp.int32),
+    pin: wp.array(dtype=wp.int32),
+    dirichlet: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    dirichlet[i] = is_dirichlet(i, active, free_surface, fs_count, pin)
+
+
+@wp.kernel
+def ppe_assemble(
+    grid: Grid,
+    prm: SphParams,
+    x_all: wp.array(dtype=wp.vec3),
+    wall_normal: wp.array(dtype=wp.vec3),
+    mass: wp.array(dtype=float),
+    porosity: wp.array(dtype=float),
+    density: wp.array(dtype=float),
+    v_star: wp.array(dtype=wp.vec3),
+    dt: float,
+    dirichlet: wp.array(dtype=wp.int32),
+    have_p: wp.array(dtype=wp.int32),
+    pressure: wp.array(dtype=float),
+    rhs: wp.array(dtype=float),
+    diag: wp.array(dtype=float),
+    inv_diag: wp.array(dtype=float),
+):
+    """Right-hand side b and diagonal of K (eq. 19); Dirichlet rows get b = 0, K_ii = 1, P = 0."""
+    slot = wp.tid()
+    i = grid.sorted_ids[slot]
+    if i >= prm.n_fluid:
+        return
+    if dirichlet[i] != 0:
+        rhs[i] = 0.0
+        diag[i] = 1.0
+        inv_diag[i] = 1.0
+        pressure[i] = 0.0
+        return
+    xi = x_all[i]
+    vi = v_star[i]
+    rho_i = density[i]
+    p_prev = pressure[i]
+    r2max = prm.radius * prm.radius
+    kii = float(0.0)
+    div = float(0.0)
+    wall = float(0.0)
+    c = grid_cell(grid, xi)
+    for dz in range(-1, 2):
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                cid = grid_cell_id(grid, c, dx, dy, dz)
+                if cid >= 0:
+                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
+                        j = grid.sorted_ids[k]
+                        if j != i:
+                            xij = xi - x_all[j]
+                            if wp.dot(xij, xij) < r2max:
+                                if j < prm.n_fluid:
+                                    cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
+                                    kii -= cij
+                                    div += divergence_pair(vi, v_star[j], mass[j], rho_i, grad_w(xij, prm.h))
+                                else:
+                                    # walls carry the water's v*: no divergence share; the Neumann offset
+                                    # of the mirrored pressure goes to b
+                                    cij = laplacian_coefficient(xij, prm.wall_mass, rho_i, rho_i, prm.h, prm.eta2)
+                                    off = wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid], vi,
+                                                               prm.gravity, prm.rho_f, dt)
+                                    # P_w = max(P_i + off, 0): a wall above the water line pulls nothing.
+                                    # Which branch holds is taken from the previous step's P_i (known
+                                    # after the first solve), so the system stays linear and SPD
+                                    if have_p[0] != 0 and p_prev + off < 0.0:
+                                        kii -= cij
+                                    else:
+                                        wall -= cij * off
+    eps = porosity[i]
+    src = inertial_coefficient(eps) / eps * (prm.rho_f / dt * div
+                                              + prm.relaxation * (eps * prm.rho_f - rho_i) / (dt * dt))
+    rhs[i] = -src + wall
+    if kii <= 0.0:
+        # no water neighbour at all: nothing couples this particle; hold it at P = 0
+        rhs[i] = 0.0
+        kii = 1.0
+        dirichlet[i] = 1
+        pressure[i] = 0.0
+    diag[i] = kii
+    inv_diag[i] = 1.0 / kii
+
+
+@wp.kernel
+def mark_pressure_known(have_p: wp.array(dtype=wp.int32)):
+    have_p[0] = 1
+
+
+@wp.kernel
+def ppe_matvec(
+    grid: Grid,
+    prm: SphParams,
+    x_all: wp.array(dtype=wp.vec3),
+    mass: wp.array(dtype=float),
+    density: wp.array(dtype=float),
+    dirichlet: wp.array(dtype=wp.int32),
+    diag: wp.array(dtype=float),
+    xin: wp.array(dtype=float),
+    y: wp.array(dtype=float),
+    z: wp.array(dtype=float),
+    alpha: float,
+    beta: float,
+):
+    """z = alpha K x + beta y, matrix-free (c_ij recomputed from positions)."""
+    slot = wp.tid()
+    i = grid.sorted_ids[slot]
+    if i >= prm.n_fluid:
+        return
+    if dirichlet[i] != 0:
+        z[i] = alpha * xin[i] + beta * y[i]
+        return
+    xi = x_all[i]
+    rho_i = density[i]
+    r2max = prm.radius * prm.radius
+    acc = diag[i] * xin[i]
+    c = grid_cell(grid, xi)
+    for dz in range(-1, 2):
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                cid = grid_cell_id(grid, c, dx, dy, dz)
+                if cid >= 0:
+                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
+                        j = grid.sorted_ids[k]
+                        if j != i and j < prm.n_fluid:
+                            if dirichlet[j] == 0:
+                                xij = xi - x_all[j]
+                                if wp.dot(xij, xij) < r2max:
+                                    acc += laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h,
+                                                                 prm.eta2) * xin[j]
+    z[i] = alpha * acc + beta * y[i]
+
+
+@wp.kernel
+def ppe_assemble_ell(
+    grid: Grid,
+    prm: SphParams,
+    x_all: wp.array(dtype=wp.vec3),
+    mass: wp.array(dtype=float),
+    density: wp.array(dtype=float),
+    dirichlet: wp.array(dtype=wp.int32),
+    capacity: int,
+    cols: wp.array2d(dtype=wp.int32),
+    vals: wp.array2d(dtype=float),
+    row_len: wp.array(dtype=wp.int32),
+    overflow: wp.array(dtype=wp.int32),
+):
+    """Off-diagonal entries of K per row (ELLPACK, ``capacity`` slots); unused slots point at the row
+    itself with value 0 so they can also feed ``bsr_set_from_triplets`` (duplicates are summed)."""
+    slot = wp.tid()
+    i = grid.sorted_ids[slot]
+    if i >= prm.n_fluid:
+        return
+    n = int(0)
+    if dirichlet[i] == 0:
+        xi = x_all[i]
+        rho_i = density[i]
+        r2max = prm.radius * prm.radius
+        c = grid_cell(grid, xi)
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    cid = grid_cell_id(grid, c, dx, dy, dz)
+                    if cid >= 0:
+                        for k in range(grid.cell_start[cid], grid.cell_end[cid]):
+                            j = grid.sorted_ids[k]
+                            if j != i and j < prm.n_fluid:
+                                if dirichlet[j] == 0:
+                                    xij = xi - x_all[j]
+                                    if wp.dot(xij, xij) < r2max:
+                                        if n < capacity:
+                                            cols[i, n] = j
+                                            vals[i, n] = laplacian_coefficient(xij, mass[j], rho_i, density[j],
+                                                                               prm.h, prm.eta2)
+                                            n += 1
+                                        else:
+                                            wp.atomic_max(overflow, 0, 1)
+    row_len[i] = n
+    for s in range(n, capacity):
+        cols[i, s] = i
+        vals[i, s] = 0.0
+
+
+@wp.kernel
+def ell_matvec(
+    n_fluid: int,
+    cols: wp.array2d(dtype=wp.int32),
+    vals: wp.array2d(dtype=float),
+    row_len: wp.array(dtype=wp.int32),
+    diag: wp.array(dtype=float),
+    xin: wp.array(dtype=float),
+    y: wp.array(dtype=float),
+    z: wp.array(dtype=float),
+    alpha: float,
+    beta: float,
+):
+    """z = alpha K x + beta y from the stored rows (Dirichlet rows have no entries and K_ii = 1)."""
+    i = wp.tid()
+    acc = diag[i] * xin[i]
+    for s in range(row_len[i]):
+        acc += vals[i, s] * xin[cols[i, s]]
+    z[i] = alpha * acc + beta * y[i]
+
+
+@wp.kernel
+def ell_to_triplets(
+    cols: wp.array2d(dtype=wp.int32),
+    vals: wp.array2d(dtype=float),
+    diag: wp.array(dtype=float),
+    capacity: int,
+    t_rows: wp.array(dtype=wp.int32),
+    t_cols: wp.array(dtype=wp.int32),
+    t_vals: wp.array(dtype=float),
+):
+    i = wp.tid()
+    base = i * (capacity + 1)
+    t_rows[base] = i
+    t_cols[base] = i
+    t_vals[base] = diag[i]
+    for s in range(capacity):
+        t_rows[base + 1 + s] = i
+        t_cols[base + 1 + s] = cols[i, s]
+        t_vals[base + 1 + s] = vals[i, s]
+
+
+@wp.func
+def record_one(it: int, rel: float, converged: bool, stats_i: wp.array(dtype=wp.int32),
+               stats_f: wp.array(dtype=float)):
+    stats_i[0] = stats_i[0] + 1
+    stats_i[1] = stats_i[1] + it
+    stats_i[2] = wp.max(stats_i[2], it)
+    if not converged:
+        stats_i[3] = stats_i[3] + 1
+    stats_i[4] = it
+    stats_f[0] = wp.max(stats_f[0], rel)
+    stats_f[1] = rel
+
+
+@wp.kernel
+def record_cg_device(
+    cur_iter: wp.array(dtype=int),
+    r_norm_sq: wp.array(dtype=float),
+    atol_sq: wp.array(dtype=float),
+    tol: float,
+    stats_i: wp.array(dtype=wp.int32),
+    stats_f: wp.array(dtype=float),
+):
+    """Accumulate CG statistics without a host read: [steps, iterations, max iterations, unconverged
+    steps, last iterations] and [max relative residual, last relative residual]."""
+    it = wp.max(cur_iter[0], 0)
+    rel = tol * wp.sqrt(r_norm_sq[0] / wp.max(atol_sq[0], 1.0e-38))
+    record_one(it, rel, r_norm_sq[0] <= atol_sq[0], stats_i, stats_f)
+
+
+@wp.kernel
+def record_cg_host(
+    it: int,
+    rel: float,
+    converged: int,
+    stats_i: wp.array(dtype=wp.int32),
+    stats_f: wp.array(dtype=float),
+):
+    record_one(it, rel, converged != 0, stats_i, stats_f)

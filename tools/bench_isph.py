@@ -1,0 +1,132 @@
+"""ISPH benchmark: particle-steps per second of the full step (PPE at the validation tolerance), CG
+iterations per step and time share per stage; and Warp's own weakly compressible example_sph.
+
+    python tools/bench_isph.py [--device cpu] [--sizes 2000 8000] [--steps 10]
+
+prints a JSON list. ``bench_isph(device, sizes, steps)`` and ``bench_warp_example_sph(device, steps)``
+are importable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+import warp as wp
+
+__all__ = ["bench_isph", "bench_warp_example_sph", "block_scene"]
+
+
+def block_scene(n: int, d: float = 0.003, tol: float = 1e-6):
+    """A water block of about n particles (square footprint, height 2 x side) in a walled tank with room
+    to slosh (tank 2 x the block in x)."""
+    from warp_sphdem.config import from_dict
+    from warp_sphdem.schema import Scene
+
+    side = max(2, int(round((n / 2.0) ** (1.0 / 3.0))))
+    L, H = side * d, 2 * side * d
+    data = {
+        "scene": {"name": f"isph-{n}"},
+        "modules": {"sph": True},
+        "domain": {"lo": [0.0, 0.0, 0.0], "hi": [2 * L, L, 1.5 * H], "walls": ["x-", "x+", "y-", "y+", "z-"]},
+        "water": {"spacing": d, "ppe_tolerance": tol},
+        "time": {"end": 1.0, "output_interval": 0.01},
+        "regions": [{"phase": "water", "shape": "box", "lo": [0.0, 0.0, 0.0], "hi": [L, L, H]}],
+    }
+    return from_dict(Scene, data, src="bench")
+
+
+def bench_isph(device: str, sizes: list[int], steps: int) -> list[dict]:
+    from warp_sphdem.simulation import Simulation
+
+    out = []
+    for n in sizes:
+        sim = Simulation(block_scene(n), device, log=lambda m: None)
+        s = sim.solvers["water"]
+        dt = sim.dt
+        sim.step()  # compile and warm up
+        wp.synchronize_device(device)
+        s.reset_stats()
+        share = {"neighbors": 0.0, "predictor": 0.0, "ppe": 0.0, "corrector": 0.0}
+        # timed run: the plain step
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            s.step(dt)
+        wp.synchronize_device(device)
+        wall = time.perf_counter() - t0
+        st = s.stats()
+        # stage shares from a separately synchronised run (the sync adds nothing to the plain timing above)
+        for _ in range(max(1, steps // 2)):
+            for name, fn in (("neighbors", s.stage_neighbors), ("predictor", lambda: s.stage_predictor(dt)),
+                             ("ppe", lambda: s.stage_ppe(dt)), ("corrector", lambda: s.stage_corrector(dt))):
+                wp.synchronize_device(device)
+                t = time.perf_counter()
+                fn()
+                wp.synchronize_device(device)
+                share[name] += time.perf_counter() - t
+        tot = sum(share.values())
+        out.append({
+            "name": f"isph-{n}",
+            "device": str(device),
+            "particles": s.n,
+            "wall_particles": s.n_wall,
+            "steps": steps,
+            "dt": dt,
+            "particle_steps_per_s": s.n * steps / wall,
+            "sim_seconds_per_wall_second": dt * steps / wall,
+            "bytes_per_particle": (sim.device_bytes()) / max(s.n, 1),
+            "cg_iterations_mean": st["cg_iterations_mean"],
+            "cg_unconverged_steps": st["cg_unconverged_steps"],
+            "ppe_mode": s.ppe_mode,
+            "stage_time_share": {k: v / tot for k, v in share.items()},
+        })
+    return out
+
+
+def bench_warp_example_sph(device: str, steps: int = 2) -> dict:
+    """Warp's warp.examples.core.example_sph (weakly compressible, its default 0.8 smoothing length):
+    ``steps`` calls of Example.step(), each ``sim_step_to_frame_ratio`` sub-steps of ``Example.dt``."""
+    from warp.examples.core.example_sph import Example
+
+    with wp.ScopedDevice(device):
+        ex = Example(stage_path=None)
+        ex.step()  # compile
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            ex.step()
+        wp.synchronize_device(device)
+        wall = time.perf_counter() - t0
+    sub = steps * ex.sim_step_to_frame_ratio
+    return {
+        "name": "warp_example_sph",
+        "device": str(device),
+        "particles": ex.n,
+        "steps": sub,
+        "dt": ex.dt,
+        "particle_steps_per_s": ex.n * sub / wall,
+        "sim_seconds_per_wall_second": ex.dt * sub / wall,
+        "note": "weakly compressible, model units (dt in its own time unit, not SI)",
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 4000])
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--example-steps", type=int, default=1)
+    ap.add_argument("--no-example", action="store_true")
+    a = ap.parse_args(argv)
+    wp.config.quiet = True
+    res = bench_isph(a.device, a.sizes, a.steps)
+    if not a.no_example:
+        res.append(bench_warp_example_sph(a.device, a.example_steps))
+    print(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()

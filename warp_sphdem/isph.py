@@ -1,0 +1,357 @@
+"""The stabilised incompressible SPH water solver (paper sections 3.1-3.3; Asai et al. 2012).
+
+One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no allocation):
+
+1. neighbours: pack water + wall/dummy positions, rebuild the :class:`~warp_sphdem.grid.NeighborGrid`
+   (cell = kernel radius 2.4 d);
+2. predictor: particle density, free-surface flags, eddy viscosity, v* (eq. 16);
+3. PPE: assemble eq. 19 (Laplacian eq. 14, relaxation alpha = ``water.relaxation``), solve with
+   ``warp.optim.linear.cg`` and the Jacobi (``"diag"``) preconditioner, tolerance ``water.ppe_tolerance``
+   relative to |b|, at most ``water.ppe_max_iterations`` iterations; iterations and final residual are
+   accumulated in device arrays that :meth:`IsphSolver.stats` reads;
+4. corrector: eq. 17 and the position update.
+
+Porosity enters every operator as the per-particle field ``porosity`` (1 for clear water) and the
+porous resistance gamma of eq. 16 as the per-particle vec3 field ``resistance`` (m/s^2, zero here); the
+coupling solver fills both. ``v`` holds the Darcy velocity eps v_f.
+
+Walls: every box face named in ``domain.walls`` gets ``WALL_LAYERS`` layers of fixed wall/dummy particles
+on the water's lattice outside the box (kept out of the water ``Particles``). They complete the kernel
+support (density, no false free surface), are at rest for viscosity (no-slip) and carry the mirrored
+pressure of :func:`~warp_sphdem.kernels.sph_kernel.wall_pressure_offset` (Neumann condition: no leak;
+only approach is resisted, so water can separate and does not stick). The floor outlet
+(``domain.outlet``) has no wall particles, so water falls through and ``kernels/guard.py`` retires it.
+
+CG on the CPU checks the residual every iteration on the host (CPU kernels are synchronous, so the
+read stalls nothing); on CUDA it runs with ``check_every = 0`` (device-side stopping through a conditional
+graph) so the step can be captured.
+
+PPE operator: matrix-free (``ppe_matvec`` recomputes c_ij each product) or assembled rows
+(``ppe_assemble_ell`` + ``ell_matvec``). Measured on this CPU (tools/bench_isph.py ``--ppe-modes``): see
+``PPE_MODE`` below.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+from warp.optim.linear import LinearOperator, aslinearoperator, cg
+
+from .grid import NeighborGrid
+from .kernels import ppe as ppek
+from .kernels import sph_corrector as corr
+from .kernels import sph_predictor as pred
+from .kernels.sph_kernel import SphParams
+from .schema import WALL_NAMES
+
+__all__ = ["IsphSolver", "wall_particles", "lattice_kernel_sum", "KERNEL_RADIUS_FACTOR", "DT_LIMIT_FACTOR"]
+
+KERNEL_RADIUS_FACTOR = 2.4  # kernel support radius / initial spacing d (paper section 3.2)
+WALL_LAYERS = 3  # 3 d > 2.4 d: a full support even for water pressed 0.5 d into the wall layer
+DT_LIMIT_FACTOR = 2.0  # dt_limit = 2 x dt_suggested (CFL up to 2 time.cfl, viscous up to 2 time.viscous_number)
+ELL_CAPACITY = 96  # stored off-diagonals per row; 2.4 d holds ~57 lattice neighbours
+PPE_MODE = "ell"  # "ell" or "matrix_free"; see the module docstring
+
+
+def lattice_kernel_sum(h: float, d: float) -> float:
+    """sum_j W(|x_j|, h) over a cubic lattice of spacing d including the origin (1/m^3)."""
+    n = int(math.ceil(2.0 * h / d)) + 1
+    a = np.arange(-n, n + 1) * d
+    gx, gy, gz = np.meshgrid(a, a, a, indexing="ij")
+    q = np.sqrt(gx ** 2 + gy ** 2 + gz ** 2).ravel() / h
+    w = np.where(q < 1.0, 1.0 - 1.5 * q ** 2 + 0.75 * q ** 3, np.where(q < 2.0, 0.25 * (2.0 - q) ** 3, 0.0))
+    return float(w.sum() / (math.pi * h ** 3))
+
+
+def wall_particles(domain, d: float, layers: int = WALL_LAYERS):
+    """Positions and outward normals (numpy) of the wall/dummy particles of ``domain``.
+
+    Each axis gets the lattice lo + (i + 1/2) d inside the box and ``layers`` layers beyond every face;
+    a point is a wall particle when it lies beyond at least one wall face and beyond no open face, and
+    is not under the floor outlet. The normal (pointing out of the water) is the normalised sum of the
+    normals of the faces it lies beyond.
+    """
+    lo = np.asarray(domain.lo, dtype=np.float64)
+    hi = np.asarray(domain.hi, dtype=np.float64)
+    axes = []
+    for a in range(3):
+        inner = lo[a] + (np.arange(int(math.floor((hi[a] - lo[a]) / d + 1e-9))) + 0.5) * d
+        below = lo[a] - (np.arange(layers)[::-1] + 0.5) * d
+        above = hi[a] + (np.arange(layers) + 0.5) * d
+        axes.append(np.concatenate([below, inner, above]))
+    g = np.meshgrid(*axes, indexing="ij")
+    pts = np.stack([c.ravel() for c in g], axis=1)
+    wall = np.zeros(len(pts), dtype=bool)
+    blocked = np.zeros(len(pts), dtype=bool)
+    normal = np.zeros_like(pts)
+    for f, name in enumerate(WALL_NAMES):
+        a, upper = f // 2, f % 2 == 1
+        beyond = pts[:, a] > hi[a] if upper else pts[:, a] < lo[a]
+        if name in domain.walls:
+            wall |= beyond
+            normal[beyond, a] += 1.0 if upper else -1.0
+        else:
+            blocked |= beyond
+    keep = wall & ~blocked
+    o = domain.outlet
+    if o.shape == "rect":
+        c, s = o.center, o.size
+        under = (pts[:, 0] > c[0] - 0.5 * s[0]) & (pts[:, 0] < c[0] + 0.5 * s[0]) & \
+                (pts[:, 1] > c[1] - 0.5 * s[1]) & (pts[:, 1] < c[1] + 0.5 * s[1]) & (pts[:, 2] < lo[2])
+        keep &= ~under
+    pts, normal = pts[keep], normal[keep]
+    nn = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = normal / np.maximum(nn, 1e-30)
+    return pts.astype(np.float32), normal.astype(np.float32)
+
+
+class IsphSolver:
+    """Water phase solver; see the module docstring. ``IsphSolver(sim, particles)``."""
+
+    def __init__(self, sim, particles, *, ppe_mode: str | None = None):
+        self.sim = sim
+        self.p = p = particles
+        sc = sim.scene
+        w = sc.water
+        self.device = p.device
+        self.d = d = float(w.spacing)
+        self.h = 0.5 * KERNEL_RADIUS_FACTOR * d
+        self.radius = KERNEL_RADIUS_FACTOR * d
+        self.n = n = p.count
+        self.ppe_mode = ppe_mode or PPE_MODE
+
+        # fields others read or fill (output, coupling)
+        p.add_field("porosity", float, init=np.ones(max(n, 1), np.float32))
+        p.add_field("resistance", wp.vec3)
+        p.add_field("pressure", float, state=True)
+        p.add_field("density", float, init=np.full(max(n, 1), w.density, np.float32))
+        p.add_field("free_surface", wp.int32)
+        p.add_field("nu_t", float)
+
+        xw, nw = wall_particles(sc.domain, d)
+        self.n_wall = nw_count = len(xw)
+        tot = n + nw_count
+        dev = self.device
+        x0 = p.x.numpy()[:n]
+        xa = np.zeros((max(tot, 1), 3), np.float32)
+        xa[:n] = x0
+        xa[n:tot] = xw
+        self.x_all = wp.array(xa, dtype=wp.vec3, device=dev)
+        self.active_all = wp.array(np.concatenate([np.ones(n, np.int32), np.ones(nw_count, np.int32)])
+                                   if tot else np.zeros(1, np.int32), dtype=wp.int32, device=dev)
+        self.wall_normal = wp.array(nw if nw_count else np.zeros((1, 3), np.float32), dtype=wp.vec3, device=dev)
+        dom = sc.domain
+        pad = (WALL_LAYERS + 1) * d
+        self.grid = NeighborGrid(np.asarray(dom.lo) - pad, np.asarray(dom.hi) + pad, self.radius, max(tot, 1),
+                                 device=dev)
+        self.total = tot
+
+        prm = SphParams()
+        prm.n_fluid = n
+        prm.h = self.h
+        prm.radius = self.radius
+        prm.eta2 = 1.0e-4 * (0.5 * self.radius) ** 2
+        prm.rho_f = float(w.density)
+        prm.density_scale = 1.0 / (d ** 3 * lattice_kernel_sum(self.h, d))
+        prm.wall_mass = float(w.density) * d ** 3
+        prm.nu_w = float(w.kinematic_viscosity)
+        prm.smagorinsky = float(w.smagorinsky)
+        prm.delta = d
+        prm.turbulence = 1 if sc.modules.turbulence else 0
+        prm.fs_threshold = float(w.free_surface_threshold)
+        prm.relaxation = float(w.relaxation)
+        prm.gravity = sim.gravity
+        self.prm = prm
+
+        m = max(n, 1)
+        self.v_star = wp.zeros(m, dtype=wp.vec3, device=dev)
+        self.rhs = wp.zeros(m, dtype=float, device=dev)
+        self.diag = wp.ones(m, dtype=float, device=dev)
+        self.inv_diag = wp.ones(m, dtype=float, device=dev)
+        self.dirichlet = wp.ones(m, dtype=wp.int32, device=dev)
+        self.fs_count = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.pin = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.have_p = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.stats_i = wp.zeros(5, dtype=wp.int32, device=dev)
+        self.stats_f = wp.zeros(2, dtype=float, device=dev)
+        self.ell_cols = self.ell_vals = self.ell_len = None
+        self.overflow = wp.zeros(1, dtype=wp.int32, device=dev)
+        if self.ppe_mode == "ell":
+            self.ell_cols = wp.zeros((m, ELL_CAPACITY), dtype=wp.int32, device=dev)
+            self.ell_vals = wp.zeros((m, ELL_CAPACITY), dtype=float, device=dev)
+            self.ell_len = wp.zeros(m, dtype=wp.int32, device=dev)
+        elif self.ppe_mode != "matrix_free":
+            raise ValueError(f"ppe_mode must be 'ell' or 'matrix_free', got {self.ppe_mode!r}")
+
+        self.tol = float(w.ppe_tolerance)
+        self.maxiter = int(w.ppe_max_iterations)
+        self._check_every = 0 if dev.is_cuda else 1
+        self.A = LinearOperator(shape=(m, m), dtype=wp.float32, device=dev, matvec=self._matvec)
+        self.M = aslinearoperator(self.inv_diag)
+        self._cg = cg(self.A, self.rhs, p.fields["pressure"], tol=self.tol, atol=0.0, maxiter=self.maxiter,
+                      M=self.M, check_every=self._check_every, use_cuda_graph=True, run=False)
+        self.h_water = self._water_height()
+        self._graph = None
+        self._graph_dt = None
+        self.use_graph = dev.is_cuda
+
+    # ---- time step ------------------------------------------------------------------------------------
+    def _water_height(self) -> float:
+        if self.n == 0:
+            return self.d
+        z = self.p.x.numpy()[: self.n, 2]
+        return float(z.max() - z.min()) + self.d
+
+    def velocity_scale(self) -> float:
+        t = self.sim.scene.time
+        if t.max_velocity > 0:
+            return float(t.max_velocity)
+        g = float(np.linalg.norm(np.asarray(self.sim.gravity, dtype=np.float64)))
+        return max(math.sqrt(2.0 * g * self.h_water), 1e-6)
+
+    def _limits(self):
+        t = self.sim.scene.time
+        nu = self.sim.scene.water.kinematic_viscosity
+        cfl = t.cfl * self.d / self.velocity_scale()
+        visc = t.viscous_number * self.d ** 2 / nu if nu > 0 else float("inf")
+        return cfl, visc
+
+    def dt_suggested(self) -> float:
+        """min(cfl d / U, viscous_number d^2 / nu), U = time.max_velocity or sqrt(2 g H_water)."""
+        return min(self._limits())
+
+    def dt_limit(self) -> float:
+        return DT_LIMIT_FACTOR * self.dt_suggested()
+
+    def limit_reason(self) -> str:
+        cfl, visc = self._limits()
+        if cfl <= visc:
+            return (f"CFL: {DT_LIMIT_FACTOR:g} x time.cfl x d / U with d = {self.d:.3g} m, "
+                    f"U = {self.velocity_scale():.3g} m/s")
+        return f"viscous: {DT_LIMIT_FACTOR:g} x time.viscous_number x d^2 / nu"
+
+    # ---- the step ---------------------------------------------------------------------------------------
+    def _launch(self, kernel, inputs, dim=None):
+        wp.launch(kernel, dim=self.total if dim is None else dim, inputs=inputs, device=self.device)
+
+    def stage_neighbors(self):
+        p = self.p
+        wp.launch(pred.pack_positions, dim=self.n, inputs=[p.x, p.active, self.n, self.x_all, self.active_all],
+                  device=self.device)
+        self.grid.build(self.x_all, self.active_all, self.total)
+
+    def stage_predictor(self, dt: float):
+        p, f, g = self.p, self.p.fields, self.grid.view
+        wp.launch(pred.reset_surface_counters, dim=1, inputs=[self.fs_count, self.pin], device=self.device)
+        self._launch(pred.density_and_surface, [g, self.prm, self.x_all, p.active, p.mass, f["porosity"], p.v,
+                                                f["density"], f["free_surface"], f["nu_t"], self.fs_count, self.pin])
+        self._launch(pred.predict_velocity, [g, self.prm, self.x_all, p.active, p.mass, f["porosity"],
+                                             f["resistance"], p.v, f["density"], f["nu_t"], float(dt), self.v_star])
+
+    def stage_ppe(self, dt: float):
+        p, f, g = self.p, self.p.fields, self.grid.view
+        wp.launch(ppek.mark_dirichlet, dim=self.n, inputs=[self.prm, p.active, f["free_surface"], self.fs_count,
+                                                           self.pin, self.dirichlet], device=self.device)
+        self._launch(ppek.ppe_assemble, [g, self.prm, self.x_all, self.wall_normal, p.mass, f["porosity"],
+                                         f["density"], self.v_star, float(dt), self.dirichlet, self.have_p,
+                                         f["pressure"],
+                                         self.rhs, self.diag, self.inv_diag])
+        if self.ppe_mode == "ell":
+            self._launch(ppek.ppe_assemble_ell, [g, self.prm, self.x_all, p.mass, f["density"], self.dirichlet,
+                                                 ELL_CAPACITY, self.ell_cols, self.ell_vals, self.ell_len,
+                                                 self.overflow])
+        out = self._cg()
+        wp.launch(ppek.mark_pressure_known, dim=1, inputs=[self.have_p], device=self.device)
+        if self._check_every > 0:
+            it, err, atol = out
+            bnorm = atol / self.tol if self.tol > 0 else 1.0
+            rel = err / bnorm if bnorm > 0 else 0.0
+            wp.launch(ppek.record_cg_host, dim=1, inputs=[int(it), float(rel), int(err <= atol), self.stats_i,
+                                                          self.stats_f], device=self.device)
+        else:
+            it, r2, a2 = out
+            wp.launch(ppek.record_cg_device, dim=1, inputs=[it, r2, a2, self.tol, self.stats_i, self.stats_f],
+                      device=self.device)
+
+    def stage_corrector(self, dt: float):
+        p, f, g = self.p, self.p.fields, self.grid.view
+        self._launch(corr.correct_and_move, [g, self.prm, self.x_all, self.wall_normal, p.active, p.mass,
+                                             f["porosity"], f["density"], f["pressure"], self.v_star, float(dt),
+                                             p.v, p.x])
+
+    def _matvec(self, x, y, z, alpha, beta):
+        if self.ppe_mode == "ell":
+            wp.launch(ppek.ell_matvec, dim=max(self.n, 1),
+                      inputs=[self.n, self.ell_cols, self.ell_vals, self.ell_len, self.diag, x, y, z,
+                              float(alpha), float(beta)], device=self.device)
+        else:
+            p, f = self.p, self.p.fields
+            self._launch(ppek.ppe_matvec, [self.grid.view, self.prm, self.x_all, p.mass, f["density"],
+                                           self.dirichlet, self.diag, x, y, z, float(alpha), float(beta)])
+
+    def _step_body(self, dt: float):
+        self.stage_neighbors()
+        self.stage_predictor(dt)
+        self.stage_ppe(dt)
+        self.stage_corrector(dt)
+
+    def step(self, dt: float):
+        if self.n == 0:
+            return
+        dev = self.device
+        if self.use_graph and not dev.is_capturing:
+            if self._graph is None or self._graph_dt != dt:
+                try:
+                    with wp.ScopedCapture(device=dev) as cap:
+                        self._step_body(dt)
+                    self._graph, self._graph_dt = cap.graph, dt
+                except Exception as e:  # e.g. a driver without conditional graph nodes
+                    self.sim.log(f"warning: ISPH step not graph-captured ({e}); running eagerly")
+                    self.use_graph = False
+                    self._graph = None
+                    self._step_body(dt)
+                    return
+            wp.capture_launch(self._graph)
+            return
+        self._step_body(dt)
+
+    # ---- reporting --------------------------------------------------------------------------------------
+    def stats(self) -> dict:
+        si = self.stats_i.numpy()
+        sf = self.stats_f.numpy()
+        steps = int(si[0])
+        return {
+            "ppe_mode": self.ppe_mode,
+            "wall_particles": self.n_wall,
+            "ppe_steps": steps,
+            "cg_iterations_mean": float(si[1]) / steps if steps else 0.0,
+            "cg_iterations_max": int(si[2]),
+            "cg_unconverged_steps": int(si[3]),
+            "cg_iterations_last": int(si[4]),
+            "cg_residual_rel_max": float(sf[0]),
+            "cg_residual_rel_last": float(sf[1]),
+            "cg_tolerance": self.tol,
+            "ell_overflow": int(self.overflow.numpy()[0]),
+        }
+
+    def reset_stats(self):
+        self.stats_i.zero_()
+        self.stats_f.zero_()
+
+    def state_arrays(self) -> dict:
+        return {"cg_stats_i": self.stats_i, "cg_stats_f": self.stats_f, "pressure_known": self.have_p}
+
+    def device_bytes(self) -> int:
+        arrs = [self.x_all, self.active_all, self.wall_normal, self.v_star, self.rhs, self.diag, self.inv_diag,
+                self.dirichlet, self.fs_count, self.pin, self.have_p, self.stats_i, self.stats_f, self.overflow]
+        if self.ell_cols is not None:
+            arrs += [self.ell_cols, self.ell_vals, self.ell_len]
+        total = sum(int(a.capacity) for a in arrs) + int(self.grid.bytes)
+        c = self._cg
+        for name in ("_r_and_z_buf", "_p_and_Ap", "_residuals"):
+            a = getattr(c, name, None)
+            if a is not None:
+                total += int(a.capacity)
+        return total
