@@ -48,6 +48,7 @@ def integrate(
     force: wp.array(dtype=wp.vec3),
     torque: wp.array(dtype=wp.vec3),
     roll: wp.array(dtype=float),
+    external_force: wp.array(dtype=wp.vec3),
     gravity: wp.vec3,
     rotation: int,
     dt: float,
@@ -59,7 +60,8 @@ def integrate(
     if active[i] == 0 or fixed[i] != 0:
         return
     m = mass[i]
-    vi = v[i] + (force[i] / m + gravity) * dt
+    # external_force: fluid drag + buoyancy from the coupling, frozen over the DEM sub-steps (N)
+    vi = v[i] + ((force[i] + external_force[i]) / m + gravity) * dt
     v[i] = vi
     x[i] = x[i] + vi * dt
     if rotation != 0:

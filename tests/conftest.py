@@ -3,7 +3,7 @@ import os
 import pytest
 import warp as wp
 
-wp.config.quiet = True
+wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
 os.environ.setdefault("WARP_SPHDEM_QUIET", "1")
 
 

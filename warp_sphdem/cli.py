@@ -100,6 +100,13 @@ def _count(scene) -> str:
     return " + ".join(parts) or "0"
 
 
+def quiet_warp():
+    """Silence Warp's start-up banner and module-load lines (warnings still show)."""
+    import warp as wp
+
+    wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from .config import SceneError
@@ -110,9 +117,7 @@ def main(argv=None) -> int:
         if args.command == "run":
             if args.scene is None and args.resume is None:
                 raise SceneError("run: a SCENE (built-in name or .toml path) or --resume RUN_DIR is required")
-            import warp as wp
-
-            wp.config.quiet = True
+            quiet_warp()
             from .runner import RunOptions, run
 
             res = run(RunOptions(scene=args.scene, device=args.device, out=args.out, end_time=args.end_time,
