@@ -17,6 +17,16 @@ sqrt(2)) and the dashpot shrinks the stable range, while the contact itself is o
 steps; t_c / 5 keeps a factor of about 2 from the single-contact bound and still samples a contact with 5
 steps. The restitution error of a resolved contact is first order in dt (about 1 % at N = 500 for
 e = 0.1, a few % at N = 20): scenes that measure e should raise N.
+
+Cohesion (``modules.cohesion``, paper section 3.6, eq. 29): liquid bridges between particle pairs with
+their life cycle in the contact slots (see :mod:`kernels.dem_contact`). The bridge count of each particle
+(``nbridge``, double buffered with the slots) is the number of slots it wrote in the previous step with a
+particle partner; it shares the particle's water among its bridges. Per-pair bridge state lives in the
+slot flags and, with the counts, is part of :meth:`DemSolver.state_arrays`, so a checkpoint continues a
+wet run bitwise. The largest bridge is that of two r_max particles with one bridge each, V_max =
+w (rho_s / rho_w) (4/3) pi r_max^3; its rupture distance s_max bounds every bridge, and the neighbour
+grid's cell (2 r_max + s_max, plus 5 % of r_max for round-off) makes the 27-cell query see every pair
+that can hold one. Walls hold no bridges (documented in the kernel module).
 """
 
 from __future__ import annotations
@@ -72,10 +82,12 @@ class DemSolver:
         self.r_max = float(r.max())
         self.m_min = float(m.min())
 
-        # largest possible bridge: a particle of r_max with a single bridge
+        # largest possible bridge: two particles of r_max with a single bridge each (the sharing rule of
+        # kernels.cohesion.bridge_volume_from_water at n = 1)
         vol_max = 0.0
         if mods.cohesion:
             vol_max = soil.water_content * (soil.density / sim.scene.water.density) * (4.0 / 3.0) * math.pi * self.r_max ** 3
+        self.bridge_volume_max = float(vol_max)
         out = wp.zeros(1, dtype=float, device=dev)
         wp.launch(dc.max_rupture_distance, dim=1, inputs=[float(vol_max), float(soil.contact_angle), out], device=dev)
         self.bridge_search = float(out.numpy()[0]) if mods.cohesion else 0.0
@@ -115,6 +127,8 @@ class DemSolver:
         self.force = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.torque = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.roll = wp.zeros(n, dtype=float, device=dev)
+        # fluid forces set by the coupling (zero in dry scenes), N
+        self.external_force = p.add_field("external_force", wp.vec3)
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
         self.time = wp.zeros(1, dtype=wp.float64, device=dev)
 
@@ -154,7 +168,8 @@ class DemSolver:
                   device=self.device)
         wp.launch(di.integrate, dim=p.count,
                   inputs=[p.x, p.v, self.omega, p.radius, p.mass, p.active, p.fixed, self.force, self.torque,
-                          self.roll, self.sim.gravity, 1 if self.rotation else 0, float(dt), self.time],
+                          self.roll, self.external_force, self.sim.gravity, 1 if self.rotation else 0, float(dt),
+                          self.time],
                   device=self.device)
         self.cur = nw
 
@@ -181,13 +196,21 @@ class DemSolver:
         cnt = self.contact_counts()
         live = p.active.numpy()[: p.count] != 0
         w = self.omega.numpy()[: p.count]
-        return {
+        out = {
             "contacts_mean": float(cnt[live].mean()) if live.any() else 0.0,
             "contacts_max": int(cnt.max()),
             "contact_capacity": self.capacity,
             "retired": int((~live).sum()),
             "omega_max": float(np.linalg.norm(w[live], axis=1).max()) if live.any() else 0.0,
         }
+        if self.params.cohesion:
+            nb = self.nbridge[self.cur].numpy()[: p.count]
+            flag = self.flag[self.cur].numpy()[: p.count * self.capacity]
+            out["bridges_mean"] = float(nb[live].mean()) if live.any() else 0.0
+            # pairs held only by a liquid bridge (apart, short of rupture); each pair has two slots
+            out["bridges_apart"] = int((flag[self.partner[self.cur].numpy()[: p.count * self.capacity] >= 0]
+                                        == dc.SLOT_BRIDGE).sum() // 2)
+        return out
 
     def state_arrays(self) -> dict:
         c = self.cur
