@@ -23,22 +23,26 @@ class NeighborGrid:
     """
 
     def __init__(self, lo, hi, cell_size: float, capacity: int, *, device=None,
-                 max_cells: int = DEFAULT_MAX_CELLS, margin_cells: int = 1):
+                 max_cells: int | None = None, margin_cells: int = 1):
         if cell_size <= 0.0 or not math.isfinite(cell_size):
             raise ValueError(f"cell_size must be a positive length in m, got {cell_size}")
         self.device = wp.get_device(device)
+        if max_cells is None:
+            # every build clears and scans all cells: keep them in proportion to the particles
+            max_cells = min(DEFAULT_MAX_CELLS, max(1 << 12, 16 * int(capacity)))
         lo = np.asarray(lo, dtype=np.float64) - margin_cells * cell_size
         hi = np.asarray(hi, dtype=np.float64) + margin_cells * cell_size
         extent = np.maximum(hi - lo, cell_size)
         cell = float(cell_size)
-        dims = np.maximum(np.ceil(extent / cell), 1).astype(np.int64)
-        if int(np.prod(dims)) > max_cells:
+        dims = np.maximum(np.ceil(extent / cell), 1)
+        if float(np.prod(dims)) > max_cells:  # float: the product of a huge box overflows int64
             # enlarge cells until the box fits the cap: the query stays exact, memory stays bounded
             cell *= (float(np.prod(dims)) / max_cells) ** (1.0 / 3.0)
-            dims = np.maximum(np.ceil(extent / cell), 1).astype(np.int64)
-            while int(np.prod(dims)) > max_cells:
+            dims = np.maximum(np.ceil(extent / cell), 1)
+            while float(np.prod(dims)) > max_cells:
                 cell *= 1.01
-                dims = np.maximum(np.ceil(extent / cell), 1).astype(np.int64)
+                dims = np.maximum(np.ceil(extent / cell), 1)
+        dims = dims.astype(np.int64)
         self.cell_size = cell
         self.dims = tuple(int(d) for d in dims)
         self.cell_count = int(np.prod(dims))

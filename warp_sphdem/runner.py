@@ -122,7 +122,8 @@ def run(opts: RunOptions) -> RunResult:
     _say(opts, f"warp-sphdem: scene '{scene.scene.name}', device {device} ({where})"
                + (f", resolution '{scene.preset}'" + (" (auto)" if opts.resolution == "auto" and not resume_dir else "")
                   if scene.preset else ""))
-    sim = Simulation(scene, device, log=lambda m: _say(opts, m))
+    # the simulation only logs warnings: they go to stderr even with --quiet
+    sim = Simulation(scene, device, log=lambda m: print(f"warp-sphdem: {m}", file=sys.stderr, flush=True))
     metrics = make_metrics(sim)
     needs = set(scene.output.fields) | {n for m in metrics for n in getattr(m, "needs", ())}
     counts = sim.particle_counts()

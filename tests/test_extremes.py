@@ -1,0 +1,147 @@
+"""Numerical stability at the extremes of the parameter space: every case must give finite, bounded,
+physically sensible results (issue: speed against accuracy, numerical stability at the extremes)."""
+
+import json
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from warp_sphdem.cli import main
+from warp_sphdem.closures import drag_coefficient, particle_drag_force
+from warp_sphdem.cohesion import bridge_force, rupture_distance
+
+
+def run_cli(tmp_path, scene, *args, name="run"):
+    out = tmp_path / name
+    code = main(["run", scene, "--device", "cpu", "--quiet", "--out", str(out), *args])
+    summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
+    return code, out, summary
+
+
+def last_frame(out, phase="soil"):
+    with h5py.File(out / "frames.h5", "r") as f:
+        key = sorted(f["frames"])[-1]
+        g = f["frames"][key][phase]
+        return {k: g[k][()] for k in g}
+
+
+def assert_finite_in_box(fr, lo, hi, margin):
+    live = fr["active"] != 0
+    x = fr["position"][live]
+    assert np.all(np.isfinite(x)) and np.all(np.isfinite(fr["velocity"][live]))
+    assert np.all(x >= np.asarray(lo) - margin) and np.all(x <= np.asarray(hi) + margin)
+
+
+@pytest.mark.parametrize("e", [0.01, 0.99])
+def test_restitution_extremes(tmp_path, e):
+    # frames every 50 us: at e = 0.01 the rebound lasts only 0.6 ms
+    code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci", "--set", f"soil.restitution={e}",
+                           "--set", "time.output_interval=5e-5")
+    assert code == 0
+    m = s["metrics"]
+    assert math.isfinite(m["restitution_measured"])
+    if e > 0.5:
+        assert abs(m["restitution_measured"] - e) <= 0.01 * e
+    else:
+        # near-critical damping: the 6 mm/s rebound is of the order of g t_c, so gravity during the contact
+        # (absent from eq. 26) takes a visible share; the grain must still leave the floor, slowly
+        assert 0.0 < m["restitution_measured"] < 2.0 * e
+
+
+def test_stiffness_x100_with_automatic_time_step(tmp_path):
+    low = ["--end-time", "0.05", "--set", "regions=[{phase='soil', shape='points', points=[[0.0, 0.0, 0.005]]}]"]
+    code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci", "--set", "soil.stiffness=1e5", *low)
+    assert code == 0
+    # the automatic dt follows the contact time (t_c ~ 1/sqrt(k)): 10x smaller at 100x stiffness
+    code0, out0, s0 = run_cli(tmp_path, "bounce", "--resolution", "ci", *low, name="base")
+    assert s["dt"] == pytest.approx(s0["dt"] / 10.0, rel=0.02)
+    assert abs(s["metrics"]["restitution_measured"] - 0.5) < 0.01
+
+
+def test_requested_dt_above_limit_refused_or_reduced(tmp_path, capsys):
+    code, out, _ = run_cli(tmp_path, "bounce", "--resolution", "ci", "--set", "time.dt=1e-3",
+                           "--set", "time.auto_dt=false", name="refused")
+    assert code == 2 and not out.exists()
+    err = capsys.readouterr().err
+    assert "time.dt" in err and "stable limit" in err
+    code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci", "--set", "time.dt=1e-3", name="reduced")
+    assert code == 0 and s["dt"] < 1e-3
+    assert "warning" in capsys.readouterr().err
+
+
+def test_two_particles_at_the_same_position(tmp_path):
+    code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci", "--set",
+                           "regions=[{phase='soil', shape='points', points=[[0.0, 0.0, 0.01], [0.0, 0.0, 0.01]]}]")
+    assert code in (0, 3)  # finite forces, or a clean divergence stop - never NaN in the output
+    fr = last_frame(out)
+    assert np.all(np.isfinite(fr["position"]))
+    if code == 0:
+        assert_finite_in_box(fr, [-0.01, -0.01, 0.0], [0.01, 0.01, 0.03], 0.003)
+
+
+def test_particles_exactly_on_walls_and_outlet_edges(tmp_path):
+    pts = "[[-0.01, 0.0, 0.0015], [0.01, 0.0, 0.0015], [0.0, 0.0, 0.0], [0.003, 0.0, 0.0015], [-0.003, 0.0, 0.0015]]"
+    code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci",
+                           "--set", f"regions=[{{phase='soil', shape='points', points={pts}}}]",
+                           "--set", "domain.outlet={shape='rect', center=[0.0, 0.0], size=[0.006, 0.02]}")
+    assert code == 0
+    fr = last_frame(out)
+    live = fr["active"] != 0
+    assert np.all(np.isfinite(fr["position"]))
+    # the grain centred on the outlet falls out and is retired (counted), the others stay inside
+    assert (~live).sum() >= 1
+    assert_finite_in_box(fr, [-0.01, -0.01, 0.0], [0.01, 0.01, 0.03], 1e-3)
+
+
+def test_empty_scene(tmp_path):
+    code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci", "--set", "regions=[]")
+    assert code == 0
+    assert s["particles"]["soil"] == 0 and s["steps"] > 0
+
+
+def test_one_particle_scene(tmp_path):
+    code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci")
+    assert code == 0 and s["particles"]["soil"] == 1
+
+
+def test_huge_domain_with_few_particles_keeps_memory_bounded(tmp_path):
+    code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci", "--set", "domain.lo=[-5000.0, -5000.0, 0.0]",
+                           "--set", "domain.hi=[5000.0, 5000.0, 5000.0]")
+    assert code == 0
+    # a dense 3 mm grid would need ~1e22 cells; the capped grid stays under 100 MiB
+    assert s["device_bytes"] < 100 * 2 ** 20
+    assert abs(s["metrics"]["restitution_measured"] - 0.5) < 0.01
+
+
+def test_divergence_guard_exit_3_keeps_last_good_state(tmp_path, capsys):
+    # a speed bound below what the drop reaches trips the guard: exit 3, a message naming phase, particle,
+    # step and cause, and the last good state saved
+    code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci", "--set", "time.speed_limit=0.3",
+                           "--set", "time.guard_interval=5")
+    assert code == 3
+    err = capsys.readouterr().err
+    assert "diverged at step" in err and "soil particle 0" in err and "likely cause" in err
+    assert s["status"] == "diverged"
+    with h5py.File(out / "last_good.h5", "r") as f:
+        v = f["soil/v"][()]
+        assert np.all(np.isfinite(v)) and np.linalg.norm(v[0]) <= 0.3
+        assert f.attrs["step"] < int(err.split("diverged at step ")[1].split()[0])
+
+
+def test_drag_law_extremes():
+    eps = np.array([1e-3, 0.2, 0.8 - 1e-6, 0.8 + 1e-6, 1.0])
+    for v in (0.0, 1e-12, 1e-3, 10.0):
+        k = drag_coefficient(np.clip(eps, 0.2, 1.0), np.full(eps.shape, v))
+        assert np.all(np.isfinite(k)) and np.all(k >= 0)
+    assert np.all(np.isfinite(particle_drag_force(np.array([0.2, 0.5, 0.9999]), np.array([0.0, 1e-9, 5.0]))))
+
+
+def test_liquid_bridge_at_rupture_distance():
+    r, theta, gamma = 1.5e-3, 0.3, 0.0728
+    vol = 1e-11
+    sc = float(rupture_distance(vol, theta))
+    f_at = bridge_force(r, r, sc * (1 - 1e-6), vol, theta, gamma)
+    f_past = bridge_force(r, r, sc * (1 + 1e-6), vol, theta, gamma)
+    assert np.isfinite(f_at) and f_at >= 0 and f_past == 0.0
