@@ -51,8 +51,9 @@ def test_restitution_extremes(tmp_path, e):
 
 
 def test_stiffness_x100_with_automatic_time_step(tmp_path):
-    # a 1 mm drop and 50 steps per contact keep the 100x stiffer run short
-    low = ["--end-time", "0.012", "--set", "regions=[{phase='soil', shape='points', points=[[0.0, 0.0, 0.0025]]}]",
+    # a grain thrown at the floor from 0.1 mm and 50 steps per contact keep the 100x stiffer run short
+    low = ["--end-time", "0.004", "--set",
+           "regions=[{phase='soil', shape='points', points=[[0.0, 0.0, 0.0016]], velocity=[0.0, 0.0, -0.5]}]",
            "--set", "time.dem_steps_per_contact=50", "--set", "time.output_interval=2e-4"]
     code, out, s = run_cli(tmp_path, "bounce", "--resolution", "ci", "--set", "soil.stiffness=1e5", *low)
     assert code == 0
