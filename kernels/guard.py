@@ -43,6 +43,11 @@ def face_open(b: Boundary, f: int):
 
 
 @wp.kernel
+def advance_counter(counter: wp.array(dtype=wp.int32)):
+    counter[0] = counter[0] + 1
+
+
+@wp.kernel
 def retire_and_check(
     b: Boundary,
     x: wp.array(dtype=wp.vec3),
@@ -50,7 +55,7 @@ def retire_and_check(
     radius: wp.array(dtype=float),
     active: wp.array(dtype=wp.int32),
     retired_step: wp.array(dtype=wp.int32),
-    step: int,
+    step: wp.array(dtype=wp.int32),
     speed_limit: float,
     status: wp.array(dtype=wp.int32),
 ):
@@ -76,7 +81,7 @@ def retire_and_check(
             gone = True
     if gone:
         active[i] = 0
-        retired_step[i] = step
+        retired_step[i] = step[0]
         return
     if wp.length(vi) > speed_limit:
         wp.atomic_max(status, 0, GUARD_SPEED)

@@ -136,6 +136,8 @@ class Water:
     free_surface_threshold: float = F(0.95, lo=0.5, hi=1.0,
                                       doc="number-density ratio below which a particle is free surface (P = 0)")
     smagorinsky: float = F(0.12, lo=0.0, hi=1.0, doc="Smagorinsky constant C_s")
+    gradient_correction: bool = F(True, doc="first-order kernel gradient correction of grad P (Bonet & Lok "
+                                            "1999); false: plain eq. 13")
     surface_tension: float = F(0.0728, lo=0.0, hi=10.0, unit="N/m")
 
 
@@ -163,6 +165,7 @@ class TimeControl:
     guard_interval: int = F(50, lo=1, hi=1000000, doc="steps between device-side divergence checks")
     speed_limit: float = F(0.0, lo=0.0, hi=1e6, unit="m/s", doc="divergence bound on particle speed; 0: automatic")
     checkpoint_interval: float = F(0.0, lo=0.0, hi=1e6, unit="s", doc="simulated time between checkpoints; 0 off")
+    cuda_graph: bool = F(True, doc="on CUDA, capture runs of steps as CUDA graphs and replay them")
 
 
 @dataclass
@@ -182,8 +185,13 @@ class Region:
     velocity: list[float] = F(default_factory=lambda: [0.0, 0.0, 0.0], length=3, lo=-1e5, hi=1e5, unit="m/s")
     saturation: float = F(0.0, lo=0.0, hi=1.0, doc="initial saturation of soil in this region (scales cohesion)")
     fixed: bool = F(False, doc="particles are held in place (e.g. a packed bed)")
+    porosity: float = F(1.0, lo=0.05, hi=1.0, doc="water regions: porosity of the soil they fill; particles are "
+                                                  "placed at spacing d / porosity^(1/3) (each stands for the bulk "
+                                                  "volume m / (porosity rho_f))")
 
     def validate(self, src, prefix):
+        if self.porosity < 1.0 and self.phase != "water":
+            raise SceneError(f"{src}: {prefix}.porosity: only water regions take a porosity < 1; allowed: 1 for soil")
         if self.shape == "box":
             for a in range(3):
                 if not self.hi[a] > self.lo[a]:

@@ -90,6 +90,9 @@ class Simulation:
         self.speed_limit = self._speed_limit()
         self.time = 0.0
         self.step_count = 0
+        self.step_dev = wp.zeros(1, dtype=wp.int32, device=self.device)
+        self.use_graph = self.device.is_cuda and scene.time.cuda_graph
+        self._graphs = {}
         self.wall_time = 0.0
 
     # ---- set-up -------------------------------------------------------------------------------------
@@ -153,9 +156,15 @@ class Simulation:
             return (t.dt if t.dt > 0 else t.output_interval), 1
         limit = outer.dt_limit()
         dt = t.dt if t.dt > 0 else outer.dt_suggested()
+        coupling = self.solvers.get("coupling")
+        if coupling is not None and coupling.dt_limit() < limit:
+            outer = coupling  # the explicit drag, not the water, bounds the step
+            limit = coupling.dt_limit()
+            if t.dt <= 0:
+                dt = min(dt, coupling.dt_suggested())
         if dt > limit:
             msg = (f"time.dt: {dt:.4g} s exceeds the stable limit {limit:.4g} s of the "
-                   f"{'water' if outer is water else 'soil'} ({outer.limit_reason()})")
+                   f"{'water' if outer is water else 'coupling' if outer is coupling else 'soil'} ({outer.limit_reason()})")
             if not t.auto_dt or t.dt <= 0:
                 raise SceneError(f"{self.scene.scene.name}: {msg}; allowed: dt <= {limit:.4g} s, or 0 for automatic")
             self.log(f"warning: {msg}; using {limit:.4g} s")
@@ -202,12 +211,43 @@ class Simulation:
                     soil.step(sub)
         self.step_count += 1
         self.time = self.step_count * dt  # no drift from summing dt
+        # the step number lives on the device too, so that a captured graph of steps stays correct
+        wp.launch(gk.advance_counter, dim=1, inputs=[self.step_dev], device=self.device)
         for p in self.phases.values():
             if p.count:
                 wp.launch(gk.retire_and_check, dim=p.count,
                           inputs=[self.boundary, p.x, p.v, p.radius, p.active, p.fields["retired_step"],
-                                  self.step_count, float(self.speed_limit), self.status],
+                                  self.step_dev, float(self.speed_limit), self.status],
                           device=self.device)
+
+    def advance(self, k: int):
+        """``k`` steps. On CUDA, runs of an even number of steps are captured once as a CUDA graph and
+        replayed (even: the DEM contact slots are double-buffered, so a graph must return them to the
+        buffer it started from)."""
+        if k <= 0:
+            return
+        if self.use_graph and k >= 2:
+            kk = k - (k % 2)
+            graph = self._graphs.get(kk)
+            if graph is None:
+                try:
+                    with wp.ScopedCapture(device=self.device) as cap:
+                        for _ in range(kk):
+                            self.step()  # records the work and advances the host counters once
+                    graph = self._graphs[kk] = cap.graph
+                except Exception as e:
+                    # host-side solver state already advanced during the failed capture: stop rather
+                    # than continue from an inconsistent state
+                    raise RuntimeError(f"CUDA graph capture of the step failed ({str(e).splitlines()[0]}); "
+                                       f"rerun with --set time.cuda_graph=false") from e
+                wp.capture_launch(graph)
+            else:
+                wp.capture_launch(graph)
+                self.step_count += kk
+                self.time = self.step_count * self.dt
+            k -= kk
+        for _ in range(k):
+            self.step()
 
     def _reset_status(self):
         s = np.full(gk.GUARD_STATUS_SIZE, gk.GUARD_NO_PARTICLE, dtype=np.int32)
@@ -272,9 +312,13 @@ class Simulation:
         """Advance to ``t_end`` (s); ``on_frame(sim)`` is called every ``frame_every`` steps."""
         guard_every = self.scene.time.guard_interval
         n_total = max(0, int(round((t_end - self.time) / self.dt)))
+        target = self.step_count + n_total
         t0 = _time.perf_counter()
-        for _ in range(n_total):
-            self.step()
+        while self.step_count < target:
+            nxt = min(target, (self.step_count // guard_every + 1) * guard_every)
+            if on_frame is not None:
+                nxt = min(nxt, (self.step_count // frame_every + 1) * frame_every)
+            self.advance(nxt - self.step_count)
             due_frame = on_frame is not None and self.step_count % frame_every == 0
             if self.step_count % guard_every == 0 or due_frame:
                 trip = self.check_guard()
@@ -314,6 +358,8 @@ class Simulation:
                 raise ValueError(f"checkpoint array {k} has shape {src.shape}, expected {a.shape}")
             a.assign(src)
         self.step_count = int(step)
+        self.step_dev.assign(np.array([self.step_count], dtype=np.int32))
+        self._graphs = {}
         self.time = float(time)
         for s in self.solvers.values():
             if hasattr(s, "after_load"):
