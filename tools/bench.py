@@ -61,6 +61,29 @@ def lattice_points(n: int, spacing: float, jitter: float = 0.1, seed: int = 0) -
     return ((g + rng.uniform(-jitter, jitter, g.shape)) * spacing).astype(np.float32)
 
 
+# DEM step: contact kernel (own state 56 B, 16 history slots read and written 2 x 16 x 28 B, forces out 28 B)
+# + integrator (~110 B) + grid build (~120 B), neighbours' data assumed cached: ~1200 B per particle-step.
+DEM_BYTES = 1200.0
+# ISPH step: per CG iteration an ELL mat-vec over ~60 stored neighbours (column + value, 8 B each) plus
+# ~6 vector streams of 4 B: ~500 B per particle and iteration; plus ~2 kB for predictor, assembly and
+# corrector. Multiplied by the measured iterations per step.
+ISPH_BYTES_PER_ITER, ISPH_BYTES_FIXED = 500.0, 2000.0
+
+
+def add_roofline(results, bw):
+    for r in results:
+        if r.get("roofline_fraction") is not None or not r.get("particle_steps_per_s"):
+            continue
+        if r["name"].startswith("dem"):
+            r["bytes_per_particle_step_est"] = DEM_BYTES
+        elif r["name"].startswith("isph"):
+            r["bytes_per_particle_step_est"] = ISPH_BYTES_FIXED + ISPH_BYTES_PER_ITER * float(
+                r.get("cg_iterations_mean") or 0.0)
+        else:
+            continue
+        r["roofline_fraction"] = r["particle_steps_per_s"] * r["bytes_per_particle_step_est"] / bw
+
+
 # Neighbour search: build (assign 24 B, radix sort ~4 passes x 16 B, ranges 12 B) + count pass
 # (x and id of the particle, count out: 20 B) = ~120 B per particle per build+query.
 NEIGHBOR_BYTES = 120.0
@@ -131,6 +154,111 @@ def bench_warp_example_dem(device, frames=10):
                 bytes_per_particle=bytes_per_particle, roofline_fraction=None)
 
 
+def _timed_stage(times, name, fn, device):
+    _sync(device)
+    t0 = time.perf_counter()
+    fn()
+    _sync(device)
+    times[name] = times.get(name, 0.0) + time.perf_counter() - t0
+
+
+def profile_stages(sim, steps: int) -> dict:
+    """Share of wall time per stage of the step, each stage synchronised (an eager, uncaptured pass)."""
+    dev = sim.device
+    times: dict = {}
+    c = sim.solvers.get("coupling")
+    water, soil = sim.solvers.get("water"), sim.solvers.get("soil")
+    for _ in range(steps):
+        if c is not None:
+            c.prm.dt = float(sim.dt)
+            _timed_stage(times, "coupling_neighbors", c.build_grids, dev)
+            _timed_stage(times, "coupling_porosity", c.launch_porosity, dev)
+            _timed_stage(times, "coupling_interaction", c.launch_interaction, dev)
+        if water is not None:
+            if hasattr(water, "stage_neighbors"):
+                _timed_stage(times, "sph_neighbors", water.stage_neighbors, dev)
+                _timed_stage(times, "sph_predictor", lambda: water.stage_predictor(sim.dt), dev)
+                _timed_stage(times, "ppe", lambda: water.stage_ppe(sim.dt), dev)
+                _timed_stage(times, "sph_corrector", lambda: water.stage_corrector(sim.dt), dev)
+            else:
+                _timed_stage(times, "sph", lambda: water.step(sim.dt), dev)
+        if soil is not None:
+            sub = sim.dt / sim.substeps
+            _timed_stage(times, "dem", lambda: [soil.step(sub) for _ in range(sim.substeps)], dev)
+    total = sum(times.values())
+    return {k: v / total for k, v in times.items()} if total > 0 else {}
+
+
+def bench_scene(device, scene: str, resolution: str, sim_time: float, name: str | None = None,
+                overrides=()) -> dict:
+    """A built-in scene at a preset: simulated seconds per wall second over ``sim_time`` s (graph-captured
+    steps, as ``warp-sphdem run`` runs them, frames and outputs aside) and the share of each stage."""
+    from warp_sphdem.scenes import load_scene
+    from warp_sphdem.simulation import Simulation
+
+    sc = load_scene(scene, resolution=resolution, gpu=wp.get_device(device).is_cuda, overrides=list(overrides)).scene
+    t_build = time.perf_counter()
+    sim = Simulation(sc, str(device), log=lambda m: None)
+    t_build = time.perf_counter() - t_build
+    chunk = max(2, min(sc.time.guard_interval, int(round(sc.time.output_interval / sim.dt))))
+    chunk -= chunk % 2
+    sim.advance(chunk)  # compile and capture
+    _sync(device)
+    n = max(chunk, int(round(sim_time / sim.dt)) // chunk * chunk)
+    t0 = time.perf_counter()
+    done = 0
+    while done < n:
+        sim.advance(chunk)
+        done += chunk
+    _sync(device)
+    wall = time.perf_counter() - t0
+    trip = sim.check_guard()
+    shares = profile_stages(sim, 3)
+    particles = sum(sim.particle_counts().values())
+    return dict(name=name or f"coupled-{scene}-{resolution}", device=str(device), scene=scene, resolution=resolution,
+                particles=particles, particle_counts=sim.particle_counts(), steps=n, dt=sim.dt,
+                dem_substeps=sim.substeps, wall_s=wall, sim_time_s=n * sim.dt,
+                sim_seconds_per_wall_second=n * sim.dt / wall, particle_steps_per_s=particles * n / wall,
+                bytes_per_particle=sim.device_bytes() / max(particles, 1), stage_share=shares,
+                build_s=t_build, diverged=trip is not None, roofline_fraction=None)
+
+
+def bench_memory(device, kind: str, particles: int) -> dict:
+    """Allocate a ``kind`` scene (dem, isph or coupled) of about ``particles`` and run a few steps: the
+    proof that it fits, with the device memory it took."""
+    from warp_sphdem.config import from_dict
+    from warp_sphdem.schema import Scene
+    from warp_sphdem.simulation import Simulation
+
+    d = 0.003
+    side = (particles * d ** 3) ** (1.0 / 3.0)
+    box = [side, side, 1.6 * side]
+    regions = []
+    if kind in ("dem", "coupled"):
+        regions.append({"phase": "soil", "shape": "box", "lo": [0, 0, 0], "hi": [side, side, side if kind == "dem"
+                                                                              else 0.5 * side], "spacing": d})
+    if kind in ("isph", "coupled"):
+        regions.append({"phase": "water", "shape": "box", "lo": [0, 0, 0.5 * side if kind == "coupled" else 0],
+                        "hi": [side, side, side], "spacing": d})
+    data = {"scene": {"name": f"mem-{kind}"}, "domain": {"lo": [0, 0, 0], "hi": box},
+            "modules": {"dem": kind != "isph", "sph": kind != "dem", "coupling": kind == "coupled",
+                        "rolling_friction": kind != "isph", "cohesion": kind != "isph"},
+            "time": {"end": 1.0, "output_interval": 1.0, "cuda_graph": False}, "regions": regions}
+    sc = from_dict(Scene, data)
+    free0 = wp.get_device(device).free_memory if wp.get_device(device).is_cuda else 0
+    sim = Simulation(sc, str(device), log=lambda m: None)
+    for _ in range(2):
+        sim.step()
+    _sync(device)
+    free1 = wp.get_device(device).free_memory if wp.get_device(device).is_cuda else 0
+    n = sum(sim.particle_counts().values())
+    out = dict(name=f"memory-{kind}-{n}", device=str(device), particles=n, particle_counts=sim.particle_counts(),
+               device_bytes=sim.device_bytes(), bytes_per_particle=sim.device_bytes() / n,
+               allocated_bytes_measured=free0 - free1, particle_steps_per_s=None, roofline_fraction=None)
+    del sim
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--device", default=None)
@@ -180,6 +308,26 @@ def main(argv=None):
                                   10 if gpu else 3)
         except ImportError as e:
             print(f"  isph benchmark unavailable: {e}")
+    if "coupled" in only:
+        try:
+            res = "seed" if gpu else "ci"
+            results.append(bench_scene(device, "ground-collapse", res, 0.2 if gpu else 0.01,
+                                       name=f"coupled-ground-collapse-{res}"))
+            r = results[-1]
+            print(f"  ground-collapse {res}: {r['sim_seconds_per_wall_second']:.3f} sim s / wall s, "
+                  f"stages {r['stage_share']}", flush=True)
+        except Exception as e:
+            print(f"  coupled benchmark failed: {e}")
+    if "memory" in only:
+        for kind, n in ((("dem", 5e7), ("isph", 3e7), ("coupled", 5e7)) if gpu else (("dem", 1e4),)):
+            try:
+                results.append(bench_memory(device, kind, int(n)))
+                r = results[-1]
+                print(f"  memory {kind}: {r['particles']} particles, {r['bytes_per_particle']:.0f} B/particle",
+                      flush=True)
+            except Exception as e:
+                print(f"  memory {kind} at {n:.0e} failed: {str(e).splitlines()[0]}")
+    add_roofline(results, bw)
     name = args.tag or f"{'gpu-' + device.name.replace(' ', '_') if gpu else 'cpu'}-{_dt.date.today().isoformat()}"
     doc = dict(device=str(device), device_name=device.name, warp_version=wp.__version__,
                copy_bandwidth_bytes_per_s=bw, date=_dt.datetime.now().isoformat(timespec="seconds"),
@@ -190,7 +338,7 @@ def main(argv=None):
     print(f"\n{'name':<34} {'particles':>10} {'p-steps/s':>12} {'B/particle':>11} {'roofline':>9}")
     for r in results:
         bpp = r.get("bytes_per_particle")
-        print(f"{r['name']:<34} {r['particles']:>10} {r['particle_steps_per_s']:>12.3e} "
+        print(f"{r['name']:<34} {r['particles']:>10} {r.get('particle_steps_per_s') or 0:>12.3e} "
               f"{(f'{bpp:.0f}' if bpp else '-'):>11} {r.get('roofline_fraction') or 0:>9.3f}")
     print(f"wrote {path}")
     return 0
