@@ -1,38 +1,79 @@
 """SPH-DEM coupling through the interaction-force model (paper section 2, eq. 1-10, 20-21): device code.
 
-One coupling pass per SPH step, in three kernels:
+One coupling pass per SPH step, in three kernels (each reads only what the previous completed):
 
 1. ``porosity_at_fluid``: porosity eps_j = 1 - sum_i V_s,i W(r_ij) at each water particle j (solid volume
    fraction by kernel interpolation over soil particles i, clamped to [eps_min, 1]) and the local solid
-   velocity (volume-weighted Shepard average).
+   velocity (volume-weighted Shepard average). Near a solid wall of the box the kernel support is cut; the
+   sum is completed with the mirror images of the grains across each wall within reach (the query point
+   is reflected instead of the grains: same distances), so a packed bed keeps its porosity up to the wall.
+   No mirror over the floor outlet, which is open.
 2. ``fluid_at_soil``: at each soil particle i, the Shepard weights w_ij = V_j W(r_ij) over water particles
    (V_j = m_j / (eps_j rho_f), the bulk volume a water particle stands for), the interpolated intrinsic
-   fluid velocity v_f and porosity, and the pressure gradient; from them the drag (eq. 21, closure in
-   :mod:`closures`) and the buoyancy -grad P V_s (eq. 20). Also the particle's saturation: 1 where the
-   Shepard sum S_i = sum_j w_ij shows it is surrounded by water.
+   fluid velocity v_f = v_bar / eps and porosity, and the pressure gradient by a kernel-weighted linear
+   least-squares fit of P (exact for a linear field even where the support is cut by the free surface or
+   a wall; falls back to the Shepard-normalised difference gradient where the fit is singular); from them
+   the drag (eq. 21, closure in :mod:`closures`) and the buoyancy -grad P V_s (eq. 20). Also the
+   particle's saturation from the Shepard sum S_i = sum_j w_ij (1 inside the water, 0.5 at its surface,
+   0 above it): saturation = clamp((S_i - s_0) / (s_1 - s_0), 0, 1).
 3. ``reaction_on_fluid``: each water particle j takes back f_j = -sum_i F_d,i w_ij / S_i. Because
    sum_j w_ij / S_i = 1 for every soil particle, the forces on water and soil are exactly opposite
    (action and reaction) up to round-off, however the particles are arranged. The fluid's resistance
-   field (per unit mass, subtracted in the predictor eq. 16) is gamma_j = -f_j / m_j.
+   field (per unit mass, subtracted in the predictor eq. 16) is gamma_j = -f_j / m_j; in a uniform bed it
+   equals the continuum gamma = K v_r of eq. 7.
 
 Buoyancy is the fluid pressure acting on the grain's volume; in the unified equation the fluid side of it
-is already carried by the porosity in the continuity equation, so it has no separate reaction.
+is already carried by the porosity (the fluid feels -grad P on its volume fraction only), so it has no
+separate reaction: fluid and grains together feel -grad P per bulk volume.
 """
 
 import warp as wp
 
-from .closures import particle_drag
+wp.set_module_options({"enable_backward": False})  # forward only: halves compile time
+
+from .closures import drag_coefficient_per_solid, inertial_coefficient, particle_drag
+from .guard import Boundary, face_open, in_outlet
 from .neighbors import Grid, grid_cell, grid_row_range
 from .sph_kernel import bspline_w, grad_w
+
+
+@wp.func
+def sphere_volume(r: float):
+    """V = 4/3 pi r^3 (m^3)."""
+    return (4.0 / 3.0) * wp.pi * r * r * r
+
+
+@wp.func
+def mirror_point(b: Boundary, x: wp.vec3, reach: float, combo: int):
+    """Reflection of x across the solid walls selected by the bits of ``combo`` (bit a: axis a's nearer
+    face). Returns (point, valid): valid = 0 when a selected axis has no solid face within ``reach``."""
+    y = x
+    ok = int(1)
+    for a in range(3):
+        if (combo >> a) & 1 != 0:
+            dlo = x[a] - b.lo[a]
+            dhi = b.hi[a] - x[a]
+            if dlo <= dhi:
+                near_floor_outlet = a == 2 and in_outlet(b, x, 0.0)
+                if dlo < reach and not face_open(b, 2 * a) and not near_floor_outlet:
+                    y[a] = 2.0 * b.lo[a] - x[a]
+                else:
+                    ok = 0
+            else:
+                if dhi < reach and not face_open(b, 2 * a + 1):
+                    y[a] = 2.0 * b.hi[a] - x[a]
+                else:
+                    ok = 0
+    return y, ok
 
 
 @wp.kernel
 def porosity_at_fluid(
     soil_grid: Grid,
+    bnd: Boundary,
     xs: wp.array(dtype=wp.vec3),
     vs: wp.array(dtype=wp.vec3),
     rs: wp.array(dtype=float),
-    active_s: wp.array(dtype=wp.int32),
     xf: wp.array(dtype=wp.vec3),
     active_f: wp.array(dtype=wp.int32),
     h: float,
@@ -40,26 +81,33 @@ def porosity_at_fluid(
     porosity: wp.array(dtype=float),
     solid_velocity: wp.array(dtype=wp.vec3),
 ):
+    """eps_j = clamp(1 - sum_i V_s,i W(|x_j - x_i|, h), eps_min, 1) and the solid velocity at j (m/s)."""
     j = wp.tid()
     if active_f[j] == 0:
         return
     xj = xf[j]
-    support2 = 4.0 * h * h
+    reach = 2.0 * h
+    support2 = reach * reach
     phi = float(0.0)
     vsum = wp.vec3(0.0, 0.0, 0.0)
-    c = grid_cell(soil_grid, xj)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            rng = grid_row_range(soil_grid, c, dy, dz)
-            for k in range(rng[0], rng[1]):
-                i = soil_grid.sorted_ids[k]
-                d = xs[i] - xj
-                r2 = wp.dot(d, d)
-                if r2 < support2:
-                    ri = rs[i]
-                    w = (4.0 / 3.0) * wp.pi * ri * ri * ri * bspline_w(wp.sqrt(r2), h)
-                    phi += w
-                    vsum += w * vs[i]
+    for combo in range(8):
+        q = xj
+        ok = int(1)
+        if combo != 0:
+            q, ok = mirror_point(bnd, xj, reach, combo)
+        if ok != 0:
+            c = grid_cell(soil_grid, q)
+            for dz in range(-1, 2):
+                for dy in range(-1, 2):
+                    rng = grid_row_range(soil_grid, c, dy, dz)
+                    for k in range(rng[0], rng[1]):
+                        i = soil_grid.sorted_ids[k]
+                        d = xs[i] - q
+                        r2 = wp.dot(d, d)
+                        if r2 < support2:
+                            w = sphere_volume(rs[i]) * bspline_w(wp.sqrt(r2), h)
+                            phi += w
+                            vsum += w * vs[i]
     porosity[j] = wp.clamp(1.0 - phi, eps_min, 1.0)
     if phi > 0.0:
         solid_velocity[j] = vsum / phi
@@ -76,7 +124,29 @@ class DragParams:
     eps_switch: float  # Ergun / Wen-Yu switch porosity
     eps_min: float
     h: float  # m, SPH B-spline parameter (support 2 h)
-    saturation_full: float  # Shepard sum at which a grain counts as fully submerged
+    sat_lo: float  # Shepard sum at and below which a grain is dry (saturation 0)
+    sat_hi: float  # Shepard sum at and above which a grain is submerged (saturation 1)
+    dt: float  # s, the SPH step over which the drag is held
+
+
+@wp.func
+def saturation_from_shepard(s: float, lo: float, hi: float):
+    """Saturation (0..1) of a grain from the water's Shepard sum S around it: S = 1 inside the water, about
+    1/2 on its free surface (half the support is water), 0 above it. Linear ramp between lo and hi."""
+    return wp.clamp((s - lo) / (hi - lo), 0.0, 1.0)
+
+
+@wp.func
+def drag_step_cap(rate: float, dt: float):
+    """Factor (<= 1) on an explicit drag whose relaxation rate of the relative velocity (1/s) is ``rate``:
+    1 while rate dt <= 1 (the drag is resolved and unchanged), else 1 / (rate dt), so that no step removes
+    more relative momentum than there is (the explicit exchange would overshoot and oscillate for
+    rate dt > 2, e.g. with the speed-dependent Ergun/Wen-Yu terms in a fast jet at the outlet). Applied
+    to the force itself, so the capped force still acts equal and opposite on grain and water."""
+    x = rate * dt
+    if x <= 1.0:
+        return 1.0
+    return 1.0 / x
 
 
 @wp.kernel
@@ -91,13 +161,18 @@ def fluid_at_soil(
     xs: wp.array(dtype=wp.vec3),
     vs: wp.array(dtype=wp.vec3),
     rs: wp.array(dtype=float),
+    ms: wp.array(dtype=float),
     active_s: wp.array(dtype=wp.int32),
+    fixed_s: wp.array(dtype=wp.int32),
     prm: DragParams,
     drag: wp.array(dtype=wp.vec3),
     buoyancy: wp.array(dtype=wp.vec3),
     shepard: wp.array(dtype=float),
     saturation: wp.array(dtype=float),
+    eps_s: wp.array(dtype=float),
+    u_s: wp.array(dtype=wp.vec3),
 ):
+    """Drag (N, eq. 21) and buoyancy (N, eq. 20) on each grain from the water around it."""
     i = wp.tid()
     drag[i] = wp.vec3(0.0, 0.0, 0.0)
     buoyancy[i] = wp.vec3(0.0, 0.0, 0.0)
@@ -107,10 +182,16 @@ def fluid_at_soil(
     xi = xs[i]
     h = prm.h
     support2 = 4.0 * h * h
+    inv_h = 1.0 / h
     s = float(0.0)
     u = wp.vec3(0.0, 0.0, 0.0)
     e = float(0.0)
-    p = float(0.0)
+    gd = wp.vec3(0.0, 0.0, 0.0)  # sum V_j P_j grad W and sum V_j grad W: difference-form fallback
+    gsum = wp.vec3(0.0, 0.0, 0.0)
+    p0 = float(0.0)
+    # linear least squares P(x) ~ a + G . (x - x_i): normal equations in the basis [1, (x - x_i)/h]
+    mm = wp.mat44(0.0)
+    mb = wp.vec4(0.0)
     c = grid_cell(water_grid, xi)
     for dz in range(-1, 2):
         for dy in range(-1, 2):
@@ -118,39 +199,55 @@ def fluid_at_soil(
             for k in range(rng[0], rng[1]):
                 j = water_grid.sorted_ids[k]
                 if active_f[j] != 0:
-                    d = xi - xf[j]
+                    d = xf[j] - xi
                     r2 = wp.dot(d, d)
                     if r2 < support2:
                         ej = eps_f[j]
-                        w = mf[j] / (ej * prm.rho_f) * bspline_w(wp.sqrt(r2), h)
+                        vj = mf[j] / (ej * prm.rho_f)
+                        w = vj * bspline_w(wp.sqrt(r2), h)
+                        pj = pf[j]
                         s += w
                         u += w * vf[j] / ej  # intrinsic velocity from the Darcy velocity v_bar = eps v
                         e += w * ej
-                        p += w * pf[j]
+                        p0 += w * pj
+                        gw = grad_w(-d, h)  # x_ij = x_i - x_j = -d
+                        gd += (vj * pj) * gw
+                        gsum += vj * gw
+                        q = wp.vec4(1.0, d[0] * inv_h, d[1] * inv_h, d[2] * inv_h)
+                        mm += w * wp.outer(q, q)
+                        mb += (w * pj) * q
     shepard[i] = s
-    saturation[i] = wp.min(s / prm.saturation_full, 1.0)
+    saturation[i] = saturation_from_shepard(s, prm.sat_lo, prm.sat_hi)
     if s <= 0.0:
+        eps_s[i] = 1.0
+        u_s[i] = wp.vec3(0.0, 0.0, 0.0)
         return
     u = u / s
     e = wp.clamp(e / s, prm.eps_min, 1.0)
-    p = p / s
-    # pressure gradient at the grain, difference form with the interpolated pressure (zero for uniform P)
+    eps_s[i] = e
+    u_s[i] = u
+    # difference form about the Shepard pressure (zero for uniform P), normalised by the kernel sum so a
+    # half-covered grain sees the gradient, not half of it
     gp = wp.vec3(0.0, 0.0, 0.0)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            rng = grid_row_range(water_grid, c, dy, dz)
-            for k in range(rng[0], rng[1]):
-                j = water_grid.sorted_ids[k]
-                if active_f[j] != 0:
-                    d = xi - xf[j]
-                    if wp.dot(d, d) < support2:
-                        vj = mf[j] / (eps_f[j] * prm.rho_f)
-                        gp += vj * (pf[j] - p) * grad_w(d, h)
-    # the kernel sum is < 1 near the free surface: normalise so the gradient of a linear field is exact
-    gp = gp / wp.max(s, 1.0e-6)
+    # the least-squares fit is well posed when the weighted point cloud spans 3-D; det(M) of a full
+    # support is ~ s (m2 s)^3 with m2 ~ 0.3, a cut support keeps a fraction of it
+    det = wp.determinant(mm)
+    if det > 1.0e-4 * s * s * s * s:
+        sol = wp.inverse(mm) * mb
+        gp = wp.vec3(sol[1], sol[2], sol[3]) * inv_h
+    else:
+        gp = (gd - (p0 / s) * gsum) / s
     ri = rs[i]
-    vol = (4.0 / 3.0) * wp.pi * ri * ri * ri
-    drag[i] = particle_drag(e, u - vs[i], prm.nu, prm.rho_f, 2.0 * ri, vol, prm.alpha_c, prm.beta_c, prm.eps_switch)
+    vol = sphere_volume(ri)
+    vr = u - vs[i]
+    ks = drag_coefficient_per_solid(e, wp.length(vr), prm.nu, 2.0 * ri, prm.alpha_c, prm.beta_c, prm.eps_switch)
+    # relaxation rates of v_r: the water's, eps K / C_r (eq. 16, K = (1 - eps) K_s), and the grain's,
+    # F_d / (m_s v_r) (none for a fixed grain)
+    rate = e * (1.0 - e) * ks / inertial_coefficient(e)
+    if fixed_s[i] == 0:
+        rate += prm.rho_f * e * ks * vol / ms[i]
+    drag[i] = particle_drag(e, vr, prm.nu, prm.rho_f, 2.0 * ri, vol, prm.alpha_c, prm.beta_c, prm.eps_switch) \
+        * drag_step_cap(rate, prm.dt)
     buoyancy[i] = -gp * vol
 
 
@@ -170,6 +267,7 @@ def reaction_on_fluid(
     force_on_fluid: wp.array(dtype=wp.vec3),
     resistance: wp.array(dtype=wp.vec3),
 ):
+    """f_j = -sum_i F_d,i V_j W_ij / S_i (N) and gamma_j = -f_j / m_j (m/s^2, eq. 16's resistance)."""
     j = wp.tid()
     force_on_fluid[j] = wp.vec3(0.0, 0.0, 0.0)
     resistance[j] = wp.vec3(0.0, 0.0, 0.0)
@@ -201,5 +299,6 @@ def add_external_force(
     buoyancy: wp.array(dtype=wp.vec3),
     out: wp.array(dtype=wp.vec3),
 ):
+    """The soil's external force (N) for the DEM integrator: drag + buoyancy."""
     i = wp.tid()
     out[i] = drag[i] + buoyancy[i]

@@ -6,7 +6,7 @@ import numpy as np
 
 from .schema import Region, Scene
 
-__all__ = ["lattice", "fill_region", "build_phase"]
+__all__ = ["lattice", "fill_region", "porous_box", "build_phase"]
 
 
 def lattice(lo, hi, spacing: float, packing: str) -> np.ndarray:
@@ -36,8 +36,30 @@ def lattice(lo, hi, spacing: float, packing: str) -> np.ndarray:
     return np.stack([gi.ravel() for gi in g], axis=1)
 
 
+def porous_box(r: Region, s: float, rng: np.random.Generator) -> np.ndarray:
+    """Water in the pores of a box: a cubic lattice of about spacing ``s`` whose spacing is stretched per
+    axis (by at most half a layer over the box) so that whole layers fill it, leaving no gap against the
+    walls or the clear water above that would read as a free surface."""
+    lo = np.asarray(r.lo, dtype=np.float64)
+    hi = np.asarray(r.hi, dtype=np.float64)
+    axes = []
+    for a in range(3):
+        n = max(1, int(round((hi[a] - lo[a]) / s)))
+        sa = (hi[a] - lo[a]) / n
+        axes.append(lo[a] + (np.arange(n) + 0.5) * sa)
+    g = np.meshgrid(*axes, indexing="ij")
+    pts = np.stack([gi.ravel() for gi in g], axis=1)
+    if r.jitter > 0.0 and len(pts):
+        pts = pts + rng.uniform(-r.jitter, r.jitter, size=pts.shape) * s
+    return pts
+
+
 def fill_region(r: Region, spacing: float, rng: np.random.Generator) -> np.ndarray:
     s = r.spacing if r.spacing > 0.0 else spacing
+    if r.phase == "water" and r.porosity < 1.0:
+        s /= r.porosity ** (1.0 / 3.0)  # a water particle in the pores stands for the bulk volume m / (eps rho_f)
+        if r.shape == "box" and r.packing == "cubic":
+            return porous_box(r, s, rng)
     packing = "cubic" if r.packing == "random" else r.packing
     if r.shape == "points":
         return np.asarray(r.points, dtype=np.float64).reshape(-1, 3)

@@ -1,0 +1,145 @@
+"""SPH-DEM coupling (paper section 2, eq. 2-10, 20-21): action and reaction, porosity of a packed bed,
+buoyancy in still water, the settling sphere against its drag law, the ground-collapse scene at ci.
+CPU device, small particle counts.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from warp_sphdem.config import from_dict
+from warp_sphdem.runner import RunOptions, run
+from warp_sphdem.schema import Scene
+from warp_sphdem.simulation import Simulation
+
+D = 0.003
+RHO_F = 1000.0
+G = 9.81
+
+
+def make(regions, *, lo=(0.0, 0.0, 0.0), hi=(0.03, 0.03, 0.03), walls=("x-", "x+", "y-", "y+", "z-"), **extra):
+    data = {
+        "scene": {"name": "test-coupling"},
+        "modules": {"gravity": True, "dem": True, "sph": True, "coupling": True},
+        "domain": {"lo": list(lo), "hi": list(hi), "walls": list(walls)},
+        "soil": {"diameter": D},
+        "water": {"spacing": D},
+        "time": {"end": 1.0, "output_interval": 0.01},
+        "regions": regions,
+        **extra,
+    }
+    return Simulation(from_dict(Scene, data, src="test"), "cpu", log=lambda m: None)
+
+
+def pts(phase, p):
+    return {"phase": phase, "shape": "points", "points": np.asarray(p, dtype=float).tolist()}
+
+
+def test_action_reaction_sums_to_zero():
+    rng = np.random.default_rng(3)
+    L = 0.03
+    xs = rng.uniform(0.002, L - 0.002, (150, 3))
+    xw = rng.uniform(0.001, L - 0.001, (200, 3))
+    sim = make([pts("soil", xs), pts("water", xw)])
+    c = sim.solvers["coupling"]
+    sim.soil.v.assign(rng.normal(0.0, 0.1, (150, 3)).astype(np.float32))
+    sim.water.v.assign(rng.normal(0.0, 0.1, (200, 3)).astype(np.float32))
+    sim.water.fields["pressure"].assign(rng.uniform(0.0, 300.0, 200).astype(np.float32))
+    c.update_porosity()
+    fd = c.drag.numpy().astype(np.float64)
+    ff = c.force_on_fluid.numpy().astype(np.float64)
+    assert np.abs(fd).sum() > 0.0 and np.count_nonzero(np.linalg.norm(fd, axis=1)) > 100
+    imbalance = np.linalg.norm(fd.sum(0) + ff.sum(0)) / np.abs(fd).sum()
+    assert imbalance < 1e-6
+    # the resistance field the ISPH predictor subtracts is the same force per unit mass
+    gam = sim.water.fields["resistance"].numpy().astype(np.float64)
+    m = sim.water.mass.numpy().astype(np.float64)
+    np.testing.assert_allclose(-gam * m[:, None], ff, rtol=1e-5, atol=1e-12)
+
+
+def test_porosity_of_packed_bed():
+    # cubic lattice of 3 mm grains against the walls and the floor: solid fraction pi/6; water at rest in
+    # the pores (porous region) and clear water above
+    L = 0.03
+    sim = make([{"phase": "soil", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, 0.015], "fixed": True},
+                {"phase": "water", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, 0.015], "porosity": 0.4764},
+                {"phase": "water", "shape": "box", "lo": [0, 0, 0.015], "hi": [L, L, 0.045]}],
+               hi=(L, L, 0.05))
+    eps = sim.water.fields["porosity"].numpy()
+    x = sim.water.x.numpy()
+    solid = math.pi / 6.0
+    inside = x[:, 2] < 0.011  # more than a kernel radius below the bed top: walls and floor included
+    assert inside.sum() > 100
+    np.testing.assert_allclose(eps[inside], 1.0 - solid, rtol=0.03)
+    wall = inside & ((x[:, 0] < 0.004) | (x[:, 0] > L - 0.004))
+    assert wall.any()
+    np.testing.assert_allclose(eps[wall], 1.0 - solid, rtol=0.03)  # mirror grains complete the support
+    above = x[:, 2] > 0.015 + 2.4 * D
+    assert np.all(eps[above] == 1.0)
+    # a dense cluster is clamped to coupling.porosity_min
+    c = np.array([0.015, 0.015, 0.015])
+    cluster = c + np.random.default_rng(0).uniform(-0.001, 0.001, (40, 3))
+    sim2 = make([pts("soil", cluster), pts("water", [c])], coupling={"porosity_min": 0.2})
+    assert sim2.water.fields["porosity"].numpy()[0] == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("where", ["interior", "near wall", "near surface"])
+def test_buoyancy_in_still_water(where):
+    # still water with its hydrostatic pressure P = rho g (H - z): a grain at rest feels rho_f g V_s
+    # upward and no drag, also where the water's kernel support is cut by a wall or the free surface
+    L, H = 0.03, 0.027
+    g = {"interior": [0.015, 0.015, 0.012], "near wall": [0.0025, 0.015, 0.012],
+         "near surface": [0.015, 0.015, 0.0235]}[where]
+    sim = make([{"phase": "water", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, H]}, pts("soil", [g])],
+               hi=(L, L, 0.04))
+    xw = sim.water.x.numpy()
+    sim.water.fields["pressure"].assign((RHO_F * G * (H - xw[:, 2])).astype(np.float32))
+    c = sim.solvers["coupling"]
+    c.update_porosity()
+    vs = math.pi / 6.0 * D ** 3
+    b = c.buoyancy.numpy()[0]
+    assert b[2] == pytest.approx(RHO_F * G * vs, rel=0.02)
+    assert abs(b[0]) < 0.02 * RHO_F * G * vs and abs(b[1]) < 0.02 * RHO_F * G * vs
+    assert np.linalg.norm(c.drag.numpy()[0]) == 0.0
+    assert sim.soil.saturation.numpy()[0] == pytest.approx(1.0)
+
+
+def test_dry_grain_above_water_is_unsaturated_and_free():
+    L, H = 0.03, 0.012
+    sim = make([{"phase": "water", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, H]},
+                pts("soil", [[0.015, 0.015, 0.025]])], hi=(L, L, 0.04))
+    c = sim.solvers["coupling"]
+    assert sim.soil.saturation.numpy()[0] == 0.0
+    assert np.linalg.norm(c.buoyancy.numpy()[0]) == 0.0 and np.linalg.norm(c.drag.numpy()[0]) == 0.0
+
+
+def _run(tmp_path, scene, *overrides, name="run"):
+    res = run(RunOptions(scene=scene, resolution="ci", device="cpu", out=str(tmp_path / name), quiet=True,
+                         overrides=list(overrides)))
+    assert res.exit_code == 0, res.summary.get("message")
+    return json.loads((tmp_path / name / "summary.json").read_text())
+
+
+def test_settling_sphere_terminal_velocity(tmp_path):
+    s = _run(tmp_path, "settling-sphere")
+    m = s["metrics"]
+    assert m["terminal_window_frames"] >= 5
+    assert m["porosity_seen"] > 0.95
+    assert m["terminal_velocity"] == pytest.approx(m["terminal_velocity_reference"], rel=0.05)
+    # Wen-Yu at eps -> 1 is the single-sphere drag: close to Schiller-Naumann in an unbounded fluid
+    assert m["terminal_velocity"] == pytest.approx(m["schiller_naumann_velocity"], rel=0.1)
+
+
+def test_ground_collapse_ci_metrics(tmp_path):
+    s = _run(tmp_path, "ground-collapse")
+    m = s["metrics"]
+    for k in ("discharged_soil_kg", "discharged_water_kg", "cavity_width_m", "surface_settlement_m"):
+        assert isinstance(m[k], list) and len(m[k]) == s["frames"]
+        assert all(len(row) == 2 and np.isfinite(row[1]) for row in m[k])
+    assert m["discharged_water_kg"][-1][1] > 0.0  # water leaves through the opening
+    assert m["discharged_soil_kg"][-1][1] > 0.0
+    st = s["solver_stats"]["coupling"]
+    assert st["momentum_imbalance_rel"] < 1e-5
+    assert 0.0 < st["saturated_fraction"] < 1.0  # grains above the water table stay unsaturated
