@@ -8,10 +8,31 @@ pair is written so that thread j evaluates the exact negation of thread i's term
 Contact history: ``capacity`` slots per particle, double buffered (read ``*_old``, write ``*_new``, the
 host swaps), each with the partner (particle index >= 0, ``WALL_PARTNER0 - w`` for wall ``w``, -1 empty;
 slots are compact, so the first -1 ends a list), the tangential spring displacement ``xi`` (m), and a
-bridge flag (1 once the pair has touched; kept while the pair separates, cleared at the rupture distance
-of :func:`warp_sphdem.kernels.cohesion.rupture_distance`). A particle with more contacts than slots sets
-``overflow[0] = 1`` and ``overflow[1]`` to the count; the host raises (a contact is never dropped
-silently: forces beyond the capacity are still applied, only without history).
+state flag: ``SLOT_CONTACT`` (2) while the pair overlaps, ``SLOT_BRIDGE`` (1) for a liquid bridge between
+separated particles. A particle with more contacts than slots sets ``overflow[0] = 1`` and ``overflow[1]``
+to the count; the host raises (a contact is never dropped silently: forces beyond the capacity are still
+applied, only without history).
+
+Liquid bridges (paper section 3.6, eq. 29; only with ``cohesion`` on). Life cycle, per pair: a bridge
+forms when the two particles touch (gap < 0), persists while they separate (the slot is kept with
+``SLOT_BRIDGE`` although there is no contact), and ruptures once the gap exceeds
+s_c = :func:`~warp_sphdem.kernels.cohesion.rupture_distance` (V, theta): the slot is dropped, and the pair
+feels nothing until it touches again. Two particles that never touched have no slot, hence no bridge,
+however close. The force acts while the bridge exists, at contact too (the toroid of touching spheres,
+gap clamped to 0), attractive along the centre line, F = kappa f_sat toroid(V, gap, theta, gamma).
+Bridge volume V: :func:`~warp_sphdem.kernels.cohesion.bridge_volume_from_water` (Shi & McCarthy 2008:
+each particle's water w (rho_s / rho_w) V_solid, half to each side, shared equally among its bridges),
+with each particle's bridge count taken from the previous step's slots (``nbridge_old``: the slots this
+kernel wrote one step earlier with a particle partner; a bridge forming now counts from the next step).
+Both threads of a pair compute V, s_c and F from the same commutative expressions, so they agree bitwise
+on the rupture and the force. The toroid solve (about 1.3 us per call on a CPU core) is cached per slot
+(``bvol``, ``bforce``): a pair that stays in contact with an unchanged bridge volume reuses last step's
+value, which is the very number a new call would return (the force at contact does not depend on the
+overlap); any other bridge is solved again. The cache is a pure function of the slot state, so it is not
+part of a checkpoint: an empty cache (volume 0) only means one fresh solve. Saturation: each particle's cohesion scale
+f = 1 - saturation (1 - ``saturated_factor``) (the paper's smaller cohesion below the water table), a
+pair takes the mean of its two particles' f. Walls hold no bridges: the paper gives eq. 29 for soil
+particle pairs only and says nothing of the wetting of its container; wall contacts stay dry.
 
 Walls: the faces of the domain box that are solid (``Boundary.open_faces``), the floor except over the
 outlet (:func:`guard.in_outlet` at the particle centre; the edge of the opening is not a contact), and
@@ -24,12 +45,14 @@ import warp as wp
 # forward only: no adjoints are needed, and they triple the CPU compile time
 wp.set_module_options({"enable_backward": False})
 
-from .cohesion import liquid_bridge_force, rupture_distance
+from .cohesion import bridge_volume_from_water, liquid_bridge_force, rupture_distance
 from .guard import Boundary, face_open, in_outlet
 from .neighbors import Grid, grid_cell, grid_cell_id
 
 WALL_PARTNER0 = -2  # box face f -> -2 - f (f = 0..5: x-, x+, y-, y+, z-, z+); cylinder c -> -8 - c
 CYL_PARTNER0 = -8
+SLOT_BRIDGE = wp.constant(1)  # slot state: liquid bridge between separated particles
+SLOT_CONTACT = wp.constant(2)  # slot state: overlapping (in contact) this step
 
 
 @wp.struct
@@ -135,18 +158,9 @@ def rolling_moment(rolling: float, radius: float, cap_height: float, fn: float):
 
 
 @wp.func
-def bridge_volume(r_i: float, r_j: float, n_i: int, n_j: int, water_content: float, density_ratio: float):
-    """Liquid volume of one bridge in m^3 (placeholder rule, to be replaced by the cohesion model): each
-    particle holds water_content * V_solid * rho_s / rho_w of liquid, shared equally among its n bridges,
-    and a bridge gets half of each partner's share."""
-    vi = water_content * density_ratio * (4.0 / 3.0) * wp.pi * r_i * r_i * r_i / float(wp.max(n_i, 1))
-    vj = water_content * density_ratio * (4.0 / 3.0) * wp.pi * r_j * r_j * r_j / float(wp.max(n_j, 1))
-    return 0.5 * (vi + vj)
-
-
-@wp.func
 def saturation_factor(saturation: float, saturated_factor: float):
-    """Cohesion scale of a particle: 1 when unsaturated, ``saturated_factor`` when saturated (sec. 5.2)."""
+    """Cohesion scale of a particle (dimensionless): 1 when unsaturated, ``saturated_factor`` when
+    saturated, linear in between (paper section 5.2: smaller cohesion below the water table)."""
     return 1.0 - saturation * (1.0 - saturated_factor)
 
 
@@ -187,6 +201,10 @@ def contact_forces(
     xi_new: wp.array(dtype=wp.vec3),
     flag_new: wp.array(dtype=wp.int32),
     nbridge_new: wp.array(dtype=wp.int32),
+    bvol_old: wp.array(dtype=float),  # m^3, bridge volume of the cached force
+    bforce_old: wp.array(dtype=float),  # N, cached toroid force (kappa and saturation not applied)
+    bvol_new: wp.array(dtype=float),
+    bforce_new: wp.array(dtype=float),
     force: wp.array(dtype=wp.vec3),
     torque: wp.array(dtype=wp.vec3),
     roll: wp.array(dtype=float),
@@ -216,7 +234,6 @@ def contact_forces(
     mroll = float(0.0)
     count = int(0)
     nbr = int(0)
-    reach = 2.0 * ri + cp.bridge_search
     fi_sat = saturation_factor(saturation[i], cp.saturated_factor)
 
     c = grid_cell(grid, xi_)
@@ -239,38 +256,42 @@ def contact_forces(
                         n = d / dist
                         gap = dist - (ri + rj)
                         s_old = find_slot(partner_old, base, C, j)
-                        touched = int(0)
+                        state = int(0)
                         xi = wp.vec3(0.0)
                         if s_old >= 0:
-                            touched = flag_old[base + s_old]
+                            state = flag_old[base + s_old]
                             xi = xi_old[base + s_old]
-                        keep = gap < 0.0
-                        fcoh = float(0.0)
-                        if cp.cohesion != 0 and touched != 0 and gap >= 0.0:
-                            vol = bridge_volume(ri, rj, nbridge_old[i], nbridge_old[j], cp.water_content,
-                                                cp.density_ratio)
-                            if gap <= rupture_distance(vol, cp.contact_angle):
-                                keep = True
-                        if not keep:
-                            continue
+                        bridged = cp.cohesion != 0 and (state != 0 or gap < 0.0)
+                        vol = float(0.0)
+                        if bridged:
+                            vol = bridge_volume_from_water(cp.water_content, ri, rj, cp.density_ratio, 1.0,
+                                                           nbridge_old[i], nbridge_old[j])
+                        if gap >= 0.0:
+                            # apart: only an existing bridge short of rupture keeps the pair
+                            if not bridged or gap > rupture_distance(vol, cp.contact_angle):
+                                continue
                         mj = mass[j]
                         if fixed[j] != 0:
                             mj = 0.0
                         meff = effective_mass(mi, mj)
-                        if cp.cohesion != 0 and (touched != 0 or gap < 0.0):
-                            vol = bridge_volume(ri, rj, nbridge_old[i], nbridge_old[j], cp.water_content,
-                                                cp.density_ratio)
+                        fb = float(0.0)
+                        if bridged:
+                            cached = False
+                            if gap < 0.0 and state == SLOT_CONTACT:
+                                if bvol_old[base + s_old] == vol:
+                                    fb = bforce_old[base + s_old]
+                                    cached = True
+                            if not cached:
+                                fb = liquid_bridge_force(ri, rj, gap, vol, cp.contact_angle, cp.surface_tension)
                             fs = 0.5 * (fi_sat + saturation_factor(saturation[j], cp.saturated_factor))
-                            fcoh = cp.kappa * fs * liquid_bridge_force(ri, rj, gap, vol, cp.contact_angle,
-                                                                       cp.surface_tension)
-                            f += n * fcoh
+                            f += n * (cp.kappa * fs * fb)
                         if gap < 0.0:
                             overlap = -gap
                             vrel = vi - v[j] + wp.cross(wi * ri + omega[j] * rj, n)
                             vn = wp.dot(vrel, n)
                             vt = vrel - n * vn
                             eta = damping_coefficient(cp.ln_e, kn, meff)
-                            vn_d = onset_approach_speed(vn, overlap, dt, wp.where(s_old < 0 or touched == 0, 1, 0))
+                            vn_d = onset_approach_speed(vn, overlap, dt, wp.where(state != SLOT_CONTACT, 1, 0))
                             fn = normal_force(kn, eta, overlap, vn_d)
                             f -= n * fn
                             ft, xi = tangential_spring(rotate_history(xi, n), vt, kt,
@@ -279,15 +300,19 @@ def contact_forces(
                             tq += wp.cross(n * ri, ft)
                             if cp.rolling > 0.0:
                                 mroll += rolling_moment(cp.rolling, ri, overlap * rj / (ri + rj), fn)
-                            touched = 1
+                            state = SLOT_CONTACT
                         else:
                             xi = wp.vec3(0.0)
+                            state = SLOT_BRIDGE
                         if count < C:
                             partner_new[base + count] = j
                             xi_new[base + count] = xi
-                            flag_new[base + count] = touched
+                            flag_new[base + count] = state
+                            if cp.cohesion != 0:
+                                bvol_new[base + count] = vol
+                                bforce_new[base + count] = fb
                         count += 1
-                        if touched != 0:
+                        if bridged:
                             nbr += 1
 
     # box faces: the plane of face f at lo[a] (f even) or hi[a] (f odd); normal n points into the wall
@@ -330,7 +355,7 @@ def contact_forces(
         if count < C:
             partner_new[base + count] = who
             xi_new[base + count] = xi
-            flag_new[base + count] = 1
+            flag_new[base + count] = SLOT_CONTACT
         count += 1
 
     # vertical cylinders, two-sided: contact with the wall sheet at radius R while the centre is within
@@ -376,7 +401,7 @@ def contact_forces(
         if count < C:
             partner_new[base + count] = who
             xi_new[base + count] = xi
-            flag_new[base + count] = 1
+            flag_new[base + count] = SLOT_CONTACT
         count += 1
 
     for s in range(count, C):

@@ -123,6 +123,10 @@ class DemSolver:
         self.xi = [wp.zeros(n * C, dtype=wp.vec3, device=dev) for _ in range(2)]
         self.flag = [wp.zeros(n * C, dtype=wp.int32, device=dev) for _ in range(2)]
         self.nbridge = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
+        # per-slot cache of the toroid solve (kernels.dem_contact); a size-1 dummy when dry
+        nb = n * C if mods.cohesion else 1
+        self.bvol = [wp.zeros(nb, dtype=float, device=dev) for _ in range(2)]
+        self.bforce = [wp.zeros(nb, dtype=float, device=dev) for _ in range(2)]
         self.cur = 0
         self.force = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.torque = wp.zeros(n, dtype=wp.vec3, device=dev)
@@ -164,6 +168,7 @@ class DemSolver:
                           p.active, p.fixed, p.saturation, self.cyl_a, self.cyl_b, self.n_cyl, self.time, float(dt),
                           self.partner[o], self.xi[o], self.flag[o], self.nbridge[o],
                           self.partner[nw], self.xi[nw], self.flag[nw], self.nbridge[nw],
+                          self.bvol[o], self.bforce[o], self.bvol[nw], self.bforce[nw],
                           self.force, self.torque, self.roll, self.overflow],
                   device=self.device)
         wp.launch(di.integrate, dim=p.count,
@@ -219,10 +224,12 @@ class DemSolver:
 
     def after_load(self):
         self.overflow.zero_()
+        for a in self.bvol:  # the cache belonged to the slots before the load
+            a.zero_()
 
     def device_bytes(self) -> int:
-        arrs = self.partner + self.xi + self.flag + self.nbridge + [self.force, self.torque, self.roll, self.overflow,
-                                                                    self.time, self.cyl_a, self.cyl_b]
+        arrs = self.partner + self.xi + self.flag + self.nbridge + self.bvol + self.bforce
+        arrs += [self.force, self.torque, self.roll, self.overflow, self.time, self.cyl_a, self.cyl_b]
         return int(sum(a.capacity for a in arrs)) + int(self.grid.bytes)
 
     def energy(self) -> dict:

@@ -1,0 +1,225 @@
+"""Wet soil in the DEM solver (paper section 3.6, eq. 29): the liquid-bridge life cycle per pair, the force
+against the host model ``warp_sphdem.cohesion.bridge_force``, saturation scaling, a hanging grain, the
+bridge state across a checkpoint, and the wet scenes at their ci preset. CPU device, a few particles.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from warp_sphdem import cohesion
+from warp_sphdem.config import from_dict
+from warp_sphdem.schema import Scene
+from warp_sphdem.simulation import Simulation
+
+D = 0.003
+R = 0.5 * D
+RHO = 2600.0
+M = RHO * math.pi / 6.0 * D ** 3
+GAMMA = 0.0728
+
+
+def make(regions, *, soil=None, gravity=(0.0, 0.0, 0.0), walls=(), cohesion_on=True):
+    data = {
+        "scene": {"name": "test-wet"},
+        "modules": {"gravity": True, "dem": True, "cohesion": cohesion_on},
+        "domain": {"lo": [-0.05, -0.05, 0.0], "hi": [0.05, 0.05, 0.05], "gravity": list(gravity),
+                   "walls": list(walls)},
+        "soil": {"diameter": D, "stiffness": 1000.0, "kappa": 15.0, "water_content": 0.08, **(soil or {})},
+        "time": {"end": 1.0, "output_interval": 1.0},
+        "regions": regions,
+    }
+    return Simulation(from_dict(Scene, data, src="test"), "cpu", log=lambda m: None)
+
+
+def points(pts, **kw):
+    return {"phase": "soil", "shape": "points", "points": np.asarray(pts, dtype=float).tolist(), **kw}
+
+
+def pair_at(sim, gap):
+    """Put the two grains at surface gap ``gap`` (m) on the x axis, at rest."""
+    h = 0.5 * (D + gap)
+    sim.soil.x.assign(np.array([[-h, 0.0, 0.02], [h, 0.0, 0.02]], np.float32))
+    sim.soil.v.zero_()
+    sim.solvers["soil"].omega.zero_()
+
+
+def pair_force(sim, gap):
+    """Force on grain 0 (N) for one step taken at ``gap``; positions are re-placed by the caller."""
+    pair_at(sim, gap)
+    sim.step()
+    f = sim.solvers["soil"].force.numpy()[:2].astype(np.float64)
+    assert np.array_equal(f[0], -f[1])  # action equals reaction bitwise
+    return f[0]
+
+
+def host_volume(w, n=1):
+    return float(cohesion.bridge_volume(w, R, R, RHO, 1000.0, n, n))
+
+
+@pytest.mark.parametrize("w,theta", [(0.08, 0.0), (0.02, 0.4), (1.0, 0.0)])
+def test_bridge_life_cycle_matches_host_model(w, theta):
+    """Touch, separate: the force is kappa * bridge_force along +x up to the rupture distance, then 0; after
+    rupture a gap below s_c feels nothing until the grains touch again."""
+    kappa = 15.0
+    sim = make([points([[-R, 0, 0.02], [R, 0, 0.02]])], soil={"water_content": w, "contact_angle": theta})
+    dem = sim.solvers["soil"]
+    V = host_volume(w)  # two grains, one bridge each
+    sc = float(cohesion.rupture_distance(V, theta))
+    assert dem.cell_size >= 2 * R + sc  # the grid sees every pair that can hold a bridge
+    assert pair_force(sim, -1e-6)[0] > 0.0  # touch: the bridge forms (and pulls, overlap is tiny)
+    for frac in (0.0, 0.1, 0.4, 0.8, 0.99):
+        gap = frac * sc
+        f = pair_force(sim, gap)
+        ref = float(cohesion.bridge_force(R, R, gap, V, theta, GAMMA, kappa))
+        assert ref > 0.0
+        assert f[0] == pytest.approx(ref, rel=1e-5, abs=1e-12)
+        assert f[1] == 0.0 and f[2] == 0.0
+        assert dem.nbridge[dem.cur].numpy()[:2].tolist() == [1, 1]
+    assert np.all(pair_force(sim, 1.02 * sc) == 0.0)  # ruptured
+    assert dem.nbridge[dem.cur].numpy()[:2].tolist() == [0, 0]
+    assert np.all(pair_force(sim, 0.5 * sc) == 0.0)  # back within s_c, but no bridge any more
+    assert pair_force(sim, -1e-7)[0] > 0.0  # touching again forms a new bridge
+    f = pair_force(sim, 0.5 * sc)
+    assert f[0] == pytest.approx(float(cohesion.bridge_force(R, R, 0.5 * sc, V, theta, GAMMA, kappa)), rel=1e-5)
+
+
+def test_never_touched_pair_feels_nothing():
+    V = host_volume(0.08)
+    sc = float(cohesion.rupture_distance(V, 0.0))
+    gap = 0.3 * sc
+    h = 0.5 * (D + gap)
+    sim = make([points([[-h, 0, 0.02], [h, 0, 0.02]])])
+    x0 = sim.soil.x.numpy().copy()
+    for _ in range(50):
+        sim.step()
+    assert np.all(sim.solvers["soil"].force.numpy()[:2] == 0.0)
+    assert np.array_equal(sim.soil.x.numpy(), x0)
+
+
+def test_saturation_scales_cohesion_by_region():
+    """f = 1 - s (1 - saturated_cohesion_factor) per grain, the pair takes the mean (regions set s)."""
+    fsat = 0.2
+    sa, sb = 1.0, 0.5
+    sim = make([points([[-R, 0, 0.02]], saturation=sa), points([[R, 0, 0.02]], saturation=sb)],
+               soil={"saturated_cohesion_factor": fsat})
+    assert sim.soil.saturation.numpy()[:2].tolist() == [sa, sb]
+    V = host_volume(0.08)
+    pair_force(sim, -1e-7)
+    gap = 0.2 * float(cohesion.rupture_distance(V, 0.0))
+    f = pair_force(sim, gap)[0]
+    factor = 0.5 * ((1 - sa * (1 - fsat)) + (1 - sb * (1 - fsat)))
+    assert f == pytest.approx(factor * float(cohesion.bridge_force(R, R, gap, V, 0.0, GAMMA, 15.0)), rel=1e-5)
+    # fully saturated on both sides: exactly saturated_cohesion_factor times the unsaturated force
+    sim.soil.saturation.assign(np.ones(2, np.float32))
+    assert pair_force(sim, gap)[0] == pytest.approx(fsat * float(cohesion.bridge_force(R, R, gap, V, 0.0, GAMMA, 15.0)),
+                                                    rel=1e-5)
+
+
+@pytest.mark.parametrize("kappa,hangs", [(15.0, True), (0.0, False)])
+def test_grain_hangs_under_a_fixed_grain_only_when_wet(kappa, hangs):
+    """A grain touching the underside of a fixed grain: the bridge (15 x 2 pi R gamma ~ 30 m g) holds it;
+    dry (kappa = 0) it falls away."""
+    sim = make([points([[0, 0, 0.03]], fixed=True), points([[0, 0, 0.03 - D + 1e-6]])],
+               soil={"kappa": kappa}, gravity=(0.0, 0.0, -9.81))
+    for _ in range(int(0.05 / sim.dt)):
+        sim.step()
+    x = sim.soil.x.numpy()
+    gap = x[0, 2] - x[1, 2] - D
+    if hangs:
+        assert gap < 0.0  # pulled into contact and held
+        assert abs(float(sim.soil.v.numpy()[1, 2])) < 1e-3
+    else:
+        assert gap > 0.005  # fell: 1/2 g t^2 = 12 mm
+
+
+def test_bridge_state_survives_checkpoint_bitwise():
+    """A small wet cluster flying apart: the snapshot holds stretched bridges, and a run continued from the
+    state arrays equals the original bitwise."""
+    s = 0.999 * D
+    pts = np.stack(np.meshgrid(*[np.arange(2) * s] * 3, indexing="ij"), -1).reshape(-1, 3) + [0.0, 0.0, 0.02]
+    rng = np.random.default_rng(7)
+    vel = (pts - pts.mean(0)) * 40.0 + rng.uniform(-0.01, 0.01, pts.shape)
+    reg = [points(pts)]
+
+    def start():
+        sim = make(reg, soil={"kappa": 5.0})
+        sim.soil.v.assign(vel.astype(np.float32))
+        return sim
+
+    sim = start()
+    dem = sim.solvers["soil"]
+    for _ in range(60):
+        sim.step()
+    st = dem.stats()
+    assert st["bridges_apart"] > 0  # bridges between separated grains are in the snapshot
+    snap = {k: a.numpy().copy() for k, a in sim.state_arrays().items()}
+    assert "solver/soil/contact_flag" in snap and "solver/soil/bridge_count" in snap
+    step0, t0 = sim.step_count, sim.time
+    for _ in range(150):
+        sim.step()
+    ref = [sim.soil.x.numpy().copy(), sim.soil.v.numpy().copy(), dem.flag[dem.cur].numpy().copy()]
+    sim2 = start()
+    sim2.load_state(snap, time=t0, step=step0)
+    for _ in range(150):
+        sim2.step()
+    d2 = sim2.solvers["soil"]
+    assert np.array_equal(sim2.soil.x.numpy(), ref[0])
+    assert np.array_equal(sim2.soil.v.numpy(), ref[1])
+    assert np.array_equal(d2.flag[d2.cur].numpy(), ref[2])
+
+
+def test_no_nan_at_contact_and_at_rupture_distance():
+    V = host_volume(0.08)
+    sc = float(cohesion.rupture_distance(V, 0.0))
+    sim = make([points([[-R, 0, 0.02], [R, 0, 0.02]])])
+    pair_force(sim, -1e-7)
+    for gap in (0.0, np.float32(sc), sc * (1 - 1e-6), 1e-12):
+        f = pair_force(sim, float(gap))
+        assert np.all(np.isfinite(f))
+        if f[0] != 0.0:
+            pass
+        else:  # dropped exactly at s_c: form it again for the next gap
+            pair_force(sim, -1e-7)
+    assert sim.check_guard() is None
+
+
+def test_wet_scenes_ci_echo_cohesion(tmp_path):
+    """Both wet scenes run at ci and echo kappa and water_content (and carry the dry twins' metrics)."""
+    from warp_sphdem.scenes import load_scene
+
+    for name, twin in (("repose-cylinder-wet", "repose-cylinder"), ("ground-collapse-wet", "ground-collapse-dry")):
+        for preset in ("ci", "coarse"):
+            wet, dry = load_scene(name, resolution=preset).scene, load_scene(twin, resolution=preset).scene
+            assert wet.soil.diameter == dry.soil.diameter
+            assert [(r.lo, r.hi, r.radius, r.height, r.spacing) for r in wet.regions] == \
+                [(r.lo, r.hi, r.radius, r.height, r.spacing) for r in dry.regions]
+            assert wet.domain.outlet == dry.domain.outlet and wet.domain.cylinders == dry.domain.cylinders
+            assert wet.modules.cohesion and not dry.modules.cohesion and wet.soil.kappa == 15.0
+    from warp_sphdem.cli import main
+
+    out = tmp_path / "gcw"
+    assert main(["run", "ground-collapse-wet", "--resolution", "ci", "--device", "cpu", "--quiet",
+                 "--end-time", "0.1", "--out", str(out)]) == 0
+    m = json.loads((out / "summary.json").read_text())["metrics"]
+    assert m["kappa"] == 15.0 and m["water_content"] == pytest.approx(0.08)
+    assert "discharge" in m and "moving_fraction_near_outlet" in m
+
+
+def test_wet_column_stands_where_dry_collapses(tmp_path):
+    """repose-cylinder(-wet) at ci: after the cylinder has cleared the column, the dry sand spreads into a
+    low heap while the wet column (kappa = 15, Bond number ~ 4 at d = 8 mm) keeps most of its height."""
+    from warp_sphdem.cli import main
+
+    res = {}
+    for name in ("repose-cylinder", "repose-cylinder-wet"):
+        out = tmp_path / name
+        assert main(["run", name, "--resolution", "ci", "--device", "cpu", "--quiet", "--out", str(out),
+                     "--set", 'scene.metrics=["column_shape", "cohesion"]']) == 0
+        res[name] = json.loads((out / "summary.json").read_text())["metrics"]
+    dry, wet = res["repose-cylinder"], res["repose-cylinder-wet"]
+    assert dry["column_drop_time_s"] is not None and dry["final_height_ratio"] < 0.5
+    assert wet["final_height_ratio"] > 0.8
+    assert wet["kappa"] == 15.0 and dry["kappa"] == 0.0

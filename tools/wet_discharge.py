@@ -1,0 +1,113 @@
+"""Dry versus wet discharge of the ground-collapse box (paper section 5.1, DEM only).
+
+Runs ``ground-collapse-dry``, ``ground-collapse-wet`` (kappa = 15) and ``ground-collapse-wet`` with a larger
+kappa at one preset (equal resolution), and writes ``docs/wet_discharge.json`` (discharged mass over time,
+flow rates, where the grains move) and ``docs/wet_discharge.png``. The paper: with cohesion the outflow is
+much lower and the motion concentrates around the opening; with a larger cohesion the mass stands and
+the outflow stops. "Near the outlet" and "moving" are defined by the ``outlet_motion`` metric
+(warp_sphdem.metrics_dem): within 2 outlet widths of the opening, faster than 0.1 sqrt(2 g d).
+
+    python tools/wet_discharge.py                       # coarse preset (minutes per run on one CPU core)
+    python tools/wet_discharge.py --resolution ci       # quick look
+    python tools/wet_discharge.py --large-kappa 60 --end-time 1.0
+    python tools/wet_discharge.py --kappas 2,5 --no-dry --out docs/wet_discharge_low_kappa.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+METRICS = '["discharge", "outlet_motion", "cohesion"]'
+KEYS = ("discharged_mass_kg", "initial_mass_kg", "remaining_mass_kg", "mean_flow_rate_kg_s", "discharge_stopped_s",
+        "moving_near_outlet_pooled", "moving_grains_mean", "moving_speed_threshold_m_s", "near_outlet_distance_m",
+        "kappa", "water_content", "bond_number", "bridges_mean")
+
+
+def run_case(label: str, scene: str, resolution: str, kappa: float | None, end_time: float | None,
+             device: str = "cpu") -> dict:
+    from warp_sphdem.runner import RunOptions, run
+
+    over = [f"scene.metrics={METRICS}"]
+    if kappa is not None:
+        over.append(f"soil.kappa={kappa}")
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        res = run(RunOptions(scene=scene, device=device, out=str(Path(tmp) / "run"), resolution=resolution,
+                             overrides=tuple(over), end_time=end_time, quiet=True))
+        wall = time.perf_counter() - t0
+    s = res.summary
+    m = s["metrics"]
+    row = {"label": label, "scene": scene, "exit_code": res.exit_code, "wall_s": wall,
+           "particles": s.get("particles", {}).get("soil") if isinstance(s.get("particles"), dict) else s.get("particles"),
+           "discharge": m.get("discharge", []), "moving_fraction_near_outlet": m.get("moving_fraction_near_outlet", [])}
+    row.update({k: m.get(k) for k in KEYS})
+    return row
+
+
+def plot(rows: list[dict], path: Path, title: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for r in rows:
+        c = r["discharge"]
+        if c:
+            ax[0].plot([p[0] for p in c], [p[1] / r["initial_mass_kg"] for p in c], label=r["label"])
+        f = [p for p in r["moving_fraction_near_outlet"] if p[1] is not None]
+        if f:
+            ax[1].plot([p[0] for p in f], [p[1] for p in f], label=r["label"])
+    ax[0].set_xlabel("time (s)")
+    ax[0].set_ylabel("discharged mass / initial mass")
+    ax[1].set_xlabel("time (s)")
+    ax[1].set_ylabel("moving grains within 2 W of the outlet (fraction)")
+    ax[1].set_ylim(0, 1.05)
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resolution", default="coarse")
+    ap.add_argument("--large-kappa", type=float, default=100.0)
+    ap.add_argument("--kappas", default="", help="instead of 15 and --large-kappa: comma-separated kappas")
+    ap.add_argument("--no-dry", action="store_true", help="skip the dry run")
+    ap.add_argument("--end-time", type=float, default=None, help="simulated end (default: the preset's)")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--out", default="docs/wet_discharge.json")
+    args = ap.parse_args(argv)
+
+    import warp as wp
+
+    wp.config.quiet = True
+    kappas = [float(k) for k in args.kappas.split(",") if k.strip()] or [15.0, args.large_kappa]
+    cases = [] if args.no_dry else [("dry", "ground-collapse-dry", None)]
+    cases += [(f"wet kappa={k:g}", "ground-collapse-wet", k) for k in kappas]
+    rows = []
+    for label, scene, kappa in cases:
+        rows.append(run_case(label, scene, args.resolution, kappa, args.end_time, args.device))
+        r = rows[-1]
+        print(f"{label:>16}: discharged {r['discharged_mass_kg']:.4g} of {r['initial_mass_kg']:.4g} kg, "
+              f"mean rate {r['mean_flow_rate_kg_s']}, stopped {r['discharge_stopped_s']}, "
+              f"moving near outlet {r['moving_near_outlet_pooled']}, wall {r['wall_s']:.0f} s", flush=True)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"what": "ground-collapse discharge, dry vs wet (paper 5.1), DEM only, same preset",
+           "command": "python tools/wet_discharge.py " + " ".join(argv if argv is not None else __import__("sys").argv[1:]),
+           "resolution": args.resolution, "device": args.device, "results": rows}
+    out.write_text(json.dumps(doc, indent=1))
+    plot(rows, out.with_suffix(".png"), f"ground collapse, {args.resolution} preset: dry vs wet")
+    print(f"wrote {out} and {out.with_suffix('.png')}")
+
+
+if __name__ == "__main__":
+    main()
