@@ -46,7 +46,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 from .cohesion import bridge_volume_from_water, liquid_bridge_force, rupture_distance
-from .guard import Boundary, face_open, in_outlet
+from .guard import Boundary, face_open, in_outlet, outlet_is_open
 from .neighbors import Grid, grid_cell, grid_cell_id
 
 WALL_PARTNER0 = -2  # box face f -> -2 - f (f = 0..5: x-, x+, y-, y+, z-, z+); cylinder c -> -8 - c
@@ -332,7 +332,7 @@ def contact_forces(
             dist = bnd.hi[a] - xi_[a]
         if dist >= ri:
             continue
-        if fc == 4 and bnd.outlet != 0 and (dist < 0.0 or in_outlet(bnd, xi_, 0.0)):
+        if fc == 4 and outlet_is_open(bnd) and (dist < 0.0 or in_outlet(bnd, xi_, 0.0)):
             # over the opening, or already below the floor plane and leaving through it
             continue
         who = WALL_PARTNER0 - fc

@@ -26,14 +26,20 @@ class Boundary:
     hi: wp.vec3  # m, box upper corner
     open_faces: int  # bit f set when face f (x-, x+, y-, y+, z-, z+) is open
     outlet: int  # 1 when the floor has a rectangular opening
+    outlet_open: wp.array(dtype=wp.int32)  # [0] = 1 once the opening is open (outlet.open_time passed)
     outlet_lo: wp.vec2  # m, opening's x, y lower corner
     outlet_hi: wp.vec2  # m
     margin: float  # m, tolerated excursion past a solid wall before the guard trips
 
 
 @wp.func
+def outlet_is_open(b: Boundary):
+    return b.outlet != 0 and b.outlet_open[0] != 0
+
+
+@wp.func
 def in_outlet(b: Boundary, x: wp.vec3, r: float):
-    return b.outlet != 0 and x[0] > b.outlet_lo[0] - r and x[0] < b.outlet_hi[0] + r and \
+    return outlet_is_open(b) and x[0] > b.outlet_lo[0] - r and x[0] < b.outlet_hi[0] + r and \
         x[1] > b.outlet_lo[1] - r and x[1] < b.outlet_hi[1] + r
 
 
@@ -43,8 +49,13 @@ def face_open(b: Boundary, f: int):
 
 
 @wp.kernel
-def advance_counter(counter: wp.array(dtype=wp.int32)):
-    counter[0] = counter[0] + 1
+def advance_counter(counter: wp.array(dtype=wp.int32), dt: float, open_time: float,
+                    outlet_open: wp.array(dtype=wp.int32)):
+    """Step number on the device; opens the floor outlet once t = step dt reaches outlet.open_time."""
+    n = counter[0] + 1
+    counter[0] = n
+    if float(n) * dt >= open_time:
+        outlet_open[0] = 1
 
 
 @wp.kernel

@@ -60,6 +60,8 @@ class Outlet:
     center: list[float] = F(default_factory=lambda: [0.0, 0.0], length=2, unit="m", doc="x, y of the centre")
     size: list[float] = F(default_factory=lambda: [0.0, 0.0], length=2, lo=0.0, hi=1e4, unit="m",
                           doc="width in x and y")
+    open_time: float = F(0.0, lo=0.0, hi=1e6, unit="s",
+                         doc="the opening is solid floor until this time (lets a fill settle; soil-only scenes)")
 
 
 @dataclass
@@ -229,6 +231,9 @@ class Scene:
     preset: str = F("", doc="resolution preset applied (set by the loader)")
 
     def validate(self, src, prefix):
+        if self.domain.outlet.open_time > 0.0 and self.modules.sph:
+            raise SceneError(f"{src}: domain.outlet.open_time: must be 0 when modules.sph is on "
+                             f"(the water's wall particles leave the opening open from the start)")
         for i, r in enumerate(self.regions):
             if r.phase == "water" and not self.modules.sph:
                 raise SceneError(f"{src}: regions[{i}].phase: 'water' needs modules.sph = true")

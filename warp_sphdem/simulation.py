@@ -118,6 +118,8 @@ class Simulation:
                 mask |= 1 << f
         b.open_faces = mask
         b.outlet = 1 if d.outlet.shape == "rect" else 0
+        self.outlet_open = wp.array([1 if d.outlet.open_time <= 0.0 else 0], dtype=wp.int32, device=self.device)
+        b.outlet_open = self.outlet_open
         c, s = d.outlet.center, d.outlet.size
         b.outlet_lo = wp.vec2(c[0] - 0.5 * s[0], c[1] - 0.5 * s[1])
         b.outlet_hi = wp.vec2(c[0] + 0.5 * s[0], c[1] + 0.5 * s[1])
@@ -212,7 +214,9 @@ class Simulation:
         self.step_count += 1
         self.time = self.step_count * dt  # no drift from summing dt
         # the step number lives on the device too, so that a captured graph of steps stays correct
-        wp.launch(gk.advance_counter, dim=1, inputs=[self.step_dev], device=self.device)
+        wp.launch(gk.advance_counter, dim=1,
+                  inputs=[self.step_dev, float(dt), float(self.scene.domain.outlet.open_time), self.outlet_open],
+                  device=self.device)
         for p in self.phases.values():
             if p.count:
                 wp.launch(gk.retire_and_check, dim=p.count,
@@ -359,6 +363,8 @@ class Simulation:
             a.assign(src)
         self.step_count = int(step)
         self.step_dev.assign(np.array([self.step_count], dtype=np.int32))
+        opened = self.scene.domain.outlet.open_time <= self.step_count * self.dt
+        self.outlet_open.assign(np.array([1 if opened else 0], dtype=np.int32))
         self._graphs = {}
         self.time = float(time)
         for s in self.solvers.values():
