@@ -1,34 +1,37 @@
 """DEM contact forces (device code): paper section 3.4-3.5, eq. 23-28, plus the liquid bridge of eq. 29.
 
-One thread per particle gathers the forces on that particle alone from its grid neighbours and the walls
-(no atomics on forces). Both particles of a pair keep their own history slot; every operation on the
+One thread per particle (in the cell order of the list build) gathers the forces on that particle alone
+from its neighbour-list candidates and the walls (no atomics on forces). Both particles of a pair keep
+their own history entry; every operation on the
 pair is written so that thread j evaluates the exact negation of thread i's terms (``a - b`` against
 ``b - a``, commutative sums), so action equals reaction bitwise and the two histories stay opposite.
 
-Contact history: ``capacity`` slots per particle, double buffered (read ``*_old``, write ``*_new``, the
-host swaps), each with the partner (particle index >= 0, ``WALL_PARTNER0 - w`` for wall ``w``, -1 empty;
-slots are compact, so the first -1 ends a list), the tangential spring displacement ``xi`` (m), and a
-state flag: ``SLOT_CONTACT`` (2) while the pair overlaps, ``SLOT_BRIDGE`` (1) for a liquid bridge between
-separated particles. A particle with more contacts than slots sets ``overflow[0] = 1`` and ``overflow[1]``
-to the count; the host raises (a contact is never dropped silently: forces beyond the capacity are still
-applied, only without history).
+Contact history lives in the entries of the Verlet neighbour list (:mod:`~warp_sphdem.kernels.dem_neighbors`):
+each thread walks its own candidates, evaluates the pair and updates the entry in place (no grid walk, no
+slot search, no double buffer: only this thread touches its entries between builds). An entry holds the
+partner, the pair state (0: no history, ``SLOT_BRIDGE`` (1): liquid bridge between separated particles,
+``SLOT_CONTACT`` (2): overlapping this step), the tangential spring displacement ``xi`` (m, read only in
+state 2) and the bridge cache. A candidate that neither touches nor keeps a bridge goes to state 0, which
+is the same as having no slot. Walls are analytic: bit w of ``wall_mask[i]`` says whether wall w (box
+faces 0..5, cylinder c at ``WALL_FACES + c``) touched particle i last step, and ``wall_xi`` holds its
+spring. More candidates than the list capacity is flagged by the list build (the host raises).
 
 Liquid bridges (paper section 3.6, eq. 29; only with ``cohesion`` on). Life cycle, per pair: a bridge
-forms when the two particles touch (gap < 0), persists while they separate (the slot is kept with
+forms when the two particles touch (gap < 0), persists while they separate (the entry is kept in
 ``SLOT_BRIDGE`` although there is no contact), and ruptures once the gap exceeds
-s_c = :func:`~warp_sphdem.kernels.cohesion.rupture_distance` (V, theta): the slot is dropped, and the pair
-feels nothing until it touches again. Two particles that never touched have no slot, hence no bridge,
+s_c = :func:`~warp_sphdem.kernels.cohesion.rupture_distance` (V, theta): the entry goes to state 0, and the pair
+feels nothing until it touches again. Two particles that never touched have no history, hence no bridge,
 however close. The force acts while the bridge exists, at contact too (the toroid of touching spheres,
 gap clamped to 0), attractive along the centre line, F = kappa f_sat toroid(V, gap, theta, gamma).
 Bridge volume V: :func:`~warp_sphdem.kernels.cohesion.bridge_volume_from_water` (Shi & McCarthy 2008:
 each particle's water w (rho_s / rho_w) V_solid, half to each side, shared equally among its bridges),
-with each particle's bridge count taken from the previous step's slots (``nbridge_old``: the slots this
-kernel wrote one step earlier with a particle partner; a bridge forming now counts from the next step).
+with each particle's bridge count taken from the previous step (``nbridge_old``: the pairs this kernel
+kept one step earlier; a bridge forming now counts from the next step).
 Both threads of a pair compute V, s_c and F from the same commutative expressions, so they agree bitwise
-on the rupture and the force. The toroid solve (about 1.3 us per call on a CPU core) is cached per slot
+on the rupture and the force. The toroid solve (about 1.3 us per call on a CPU core) is cached per entry
 (``bvol``, ``bforce``): a pair that stays in contact with an unchanged bridge volume reuses last step's
 value, which is the very number a new call would return (the force at contact does not depend on the
-overlap); any other bridge is solved again. The cache is a pure function of the slot state, so it is not
+overlap); any other bridge is solved again. The cache is a pure function of the pair state, so it is not
 part of a checkpoint: an empty cache (volume 0) only means one fresh solve. Saturation: each particle's cohesion scale
 f = 1 - saturation (1 - ``saturated_factor``) (the paper's smaller cohesion below the water table), a
 pair takes the mean of its two particles' f. Walls hold no bridges: the paper gives eq. 29 for soil
@@ -47,10 +50,11 @@ wp.set_module_options({"enable_backward": False})
 
 from .cohesion import bridge_volume_from_water, liquid_bridge_force, rupture_distance
 from .guard import Boundary, face_open, in_outlet, outlet_is_open
-from .neighbors import Grid, grid_cell, grid_cell_id
+from .dem_neighbors import entry_pack, entry_partner, entry_state
 
 WALL_PARTNER0 = -2  # box face f -> -2 - f (f = 0..5: x-, x+, y-, y+, z-, z+); cylinder c -> -8 - c
 CYL_PARTNER0 = -8
+WALL_FACES = wp.constant(6)  # wall bits: box faces 0..5, then the cylinders
 SLOT_BRIDGE = wp.constant(1)  # slot state: liquid bridge between separated particles
 SLOT_CONTACT = wp.constant(2)  # slot state: overlapping (in contact) this step
 
@@ -64,7 +68,7 @@ class ContactParams:
     mu: float  # particle-particle Coulomb coefficient (eq. 25)
     mu_wall: float  # box walls
     rolling: float  # Fukumoto lambda (eq. 28); 0 switches rolling friction off
-    capacity: int  # history slots per particle
+    capacity: int  # neighbour-list entries per particle
     cohesion: int  # 1: liquid bridges (eq. 29)
     kappa: float  # eq. 29 conversion factor
     water_content: float  # kg water / kg solids
@@ -164,22 +168,19 @@ def saturation_factor(saturation: float, saturated_factor: float):
     return 1.0 - saturation * (1.0 - saturated_factor)
 
 
-@wp.func
-def find_slot(partner_old: wp.array(dtype=wp.int32), base: int, capacity: int, who: int):
-    for s in range(capacity):
-        p = partner_old[base + s]
-        if p == who:
-            return s
-        if p == -1:
-            return -1
-    return -1
-
-
 @wp.kernel
 def contact_forces(
-    grid: Grid,
     bnd: Boundary,
     cp: ContactParams,
+    order: wp.array(dtype=wp.int32),  # particle at each list position (cell order of the last build)
+    count: wp.array(dtype=wp.int32),  # valid entries per position
+    entry: wp.array(dtype=wp.int32),  # 4 j + state, at s * stride + t (kernels.dem_neighbors)
+    xi_h: wp.array(dtype=wp.vec3),  # m, tangential spring per entry (state SLOT_CONTACT only)
+    bvol: wp.array(dtype=float),  # m^3, bridge volume of the cached force (cohesion only)
+    bforce: wp.array(dtype=float),  # N, cached toroid force (kappa and saturation not applied)
+    stride: int,
+    wall_mask: wp.array(dtype=wp.int32),  # bit w: wall w (faces 0..5, cylinders 6..) in contact last step
+    wall_xi: wp.array(dtype=wp.vec3),  # m, tangential spring of wall w at w * stride + i
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     omega: wp.array(dtype=wp.vec3),
@@ -193,30 +194,23 @@ def contact_forces(
     n_cyl: int,
     time: wp.array(dtype=wp.float64),  # s, time at the start of this step
     dt: float,
-    partner_old: wp.array(dtype=wp.int32),
-    xi_old: wp.array(dtype=wp.vec3),
-    flag_old: wp.array(dtype=wp.int32),
     nbridge_old: wp.array(dtype=wp.int32),
-    partner_new: wp.array(dtype=wp.int32),
-    xi_new: wp.array(dtype=wp.vec3),
-    flag_new: wp.array(dtype=wp.int32),
     nbridge_new: wp.array(dtype=wp.int32),
-    bvol_old: wp.array(dtype=float),  # m^3, bridge volume of the cached force
-    bforce_old: wp.array(dtype=float),  # N, cached toroid force (kappa and saturation not applied)
-    bvol_new: wp.array(dtype=float),
-    bforce_new: wp.array(dtype=float),
     force: wp.array(dtype=wp.vec3),
     torque: wp.array(dtype=wp.vec3),
     roll: wp.array(dtype=float),
-    overflow: wp.array(dtype=wp.int32),
 ):
-    tid = wp.tid()
-    i = grid.sorted_ids[tid]
-    C = cp.capacity
-    base = i * C
+    t = wp.tid()
+    i = order[t]
+    cnt = count[t]
     if active[i] == 0 or fixed[i] != 0:
-        for s in range(C):
-            partner_new[base + s] = -1
+        # no history for a particle that does not move (its partners keep theirs)
+        for s in range(cnt):
+            k = s * stride + t
+            e = entry[k]
+            if entry_state(e) != 0:
+                entry[k] = entry_pack(entry_partner(e), 0)
+        wall_mask[i] = 0
         force[i] = wp.vec3(0.0)
         torque[i] = wp.vec3(0.0)
         roll[i] = 0.0
@@ -232,90 +226,77 @@ def contact_forces(
     f = wp.vec3(0.0)
     tq = wp.vec3(0.0)
     mroll = float(0.0)
-    count = int(0)
     nbr = int(0)
     fi_sat = saturation_factor(saturation[i], cp.saturated_factor)
 
-    c = grid_cell(grid, xi_)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        if j == i:
-                            continue
-                        d = x[j] - xi_
-                        rj = radius[j]
-                        dist2 = wp.dot(d, d)
-                        lim = ri + rj + cp.bridge_search
-                        if dist2 >= lim * lim or dist2 == 0.0:
-                            continue
-                        dist = wp.sqrt(dist2)
-                        n = d / dist
-                        gap = dist - (ri + rj)
-                        s_old = find_slot(partner_old, base, C, j)
-                        state = int(0)
-                        xi = wp.vec3(0.0)
-                        if s_old >= 0:
-                            state = flag_old[base + s_old]
-                            xi = xi_old[base + s_old]
-                        bridged = cp.cohesion != 0 and (state != 0 or gap < 0.0)
-                        vol = float(0.0)
-                        if bridged:
-                            vol = bridge_volume_from_water(cp.water_content, ri, rj, cp.density_ratio, 1.0,
-                                                           nbridge_old[i], nbridge_old[j])
-                        if gap >= 0.0:
-                            # apart: only an existing bridge short of rupture keeps the pair
-                            if not bridged or gap > rupture_distance(vol, cp.contact_angle):
-                                continue
-                        mj = mass[j]
-                        if fixed[j] != 0:
-                            mj = 0.0
-                        meff = effective_mass(mi, mj)
-                        fb = float(0.0)
-                        if bridged:
-                            cached = False
-                            if gap < 0.0 and state == SLOT_CONTACT:
-                                if bvol_old[base + s_old] == vol:
-                                    fb = bforce_old[base + s_old]
-                                    cached = True
-                            if not cached:
-                                fb = liquid_bridge_force(ri, rj, gap, vol, cp.contact_angle, cp.surface_tension)
-                            fs = 0.5 * (fi_sat + saturation_factor(saturation[j], cp.saturated_factor))
-                            f += n * (cp.kappa * fs * fb)
-                        if gap < 0.0:
-                            overlap = -gap
-                            vrel = vi - v[j] + wp.cross(wi * ri + omega[j] * rj, n)
-                            vn = wp.dot(vrel, n)
-                            vt = vrel - n * vn
-                            eta = damping_coefficient(cp.ln_e, kn, meff)
-                            vn_d = onset_approach_speed(vn, overlap, dt, wp.where(state != SLOT_CONTACT, 1, 0))
-                            fn = normal_force(kn, eta, overlap, vn_d)
-                            f -= n * fn
-                            ft, xi = tangential_spring(rotate_history(xi, n), vt, kt,
-                                                       eta * wp.sqrt(cp.kt_ratio), wp.max(fn, 0.0), cp.mu, dt)
-                            f += ft
-                            tq += wp.cross(n * ri, ft)
-                            if cp.rolling > 0.0:
-                                mroll += rolling_moment(cp.rolling, ri, overlap * rj / (ri + rj), fn)
-                            state = SLOT_CONTACT
-                        else:
-                            xi = wp.vec3(0.0)
-                            state = SLOT_BRIDGE
-                        if count < C:
-                            partner_new[base + count] = j
-                            xi_new[base + count] = xi
-                            flag_new[base + count] = state
-                            if cp.cohesion != 0:
-                                bvol_new[base + count] = vol
-                                bforce_new[base + count] = fb
-                        count += 1
-                        if bridged:
-                            nbr += 1
+    for s in range(cnt):
+        k = s * stride + t
+        e = entry[k]
+        j = entry_partner(e)
+        state = entry_state(e)
+        d = x[j] - xi_
+        rj = radius[j]
+        dist2 = wp.dot(d, d)
+        lim = ri + rj + cp.bridge_search
+        new_state = int(0)
+        if dist2 < lim * lim and dist2 != 0.0:
+            dist = wp.sqrt(dist2)
+            n = d / dist
+            gap = dist - (ri + rj)
+            bridged = cp.cohesion != 0 and (state != 0 or gap < 0.0)
+            vol = float(0.0)
+            if bridged:
+                vol = bridge_volume_from_water(cp.water_content, ri, rj, cp.density_ratio, 1.0,
+                                               nbridge_old[i], nbridge_old[j])
+            # apart: only an existing bridge short of rupture keeps the pair
+            keep = gap < 0.0 or (bridged and gap <= rupture_distance(vol, cp.contact_angle))
+            if keep:
+                mj = mass[j]
+                if fixed[j] != 0:
+                    mj = 0.0
+                meff = effective_mass(mi, mj)
+                if bridged:
+                    fb = float(0.0)
+                    cached = False
+                    if gap < 0.0 and state == SLOT_CONTACT:
+                        if bvol[k] == vol:
+                            fb = bforce[k]
+                            cached = True
+                    if not cached:
+                        fb = liquid_bridge_force(ri, rj, gap, vol, cp.contact_angle, cp.surface_tension)
+                        bvol[k] = vol
+                        bforce[k] = fb
+                    fs = 0.5 * (fi_sat + saturation_factor(saturation[j], cp.saturated_factor))
+                    f += n * (cp.kappa * fs * fb)
+                    nbr += 1
+                if gap < 0.0:
+                    overlap = -gap
+                    xi = wp.vec3(0.0)
+                    if state == SLOT_CONTACT:
+                        xi = xi_h[k]
+                    vrel = vi - v[j] + wp.cross(wi * ri + omega[j] * rj, n)
+                    vn = wp.dot(vrel, n)
+                    vt = vrel - n * vn
+                    eta = damping_coefficient(cp.ln_e, kn, meff)
+                    vn_d = onset_approach_speed(vn, overlap, dt, wp.where(state != SLOT_CONTACT, 1, 0))
+                    fn = normal_force(kn, eta, overlap, vn_d)
+                    f -= n * fn
+                    ft, xi = tangential_spring(rotate_history(xi, n), vt, kt,
+                                               eta * wp.sqrt(cp.kt_ratio), wp.max(fn, 0.0), cp.mu, dt)
+                    f += ft
+                    tq += wp.cross(n * ri, ft)
+                    if cp.rolling > 0.0:
+                        mroll += rolling_moment(cp.rolling, ri, overlap * rj / (ri + rj), fn)
+                    xi_h[k] = xi
+                    new_state = SLOT_CONTACT
+                else:
+                    new_state = SLOT_BRIDGE
+        if new_state != state:
+            entry[k] = entry_pack(j, new_state)
 
     # box faces: the plane of face f at lo[a] (f even) or hi[a] (f odd); normal n points into the wall
+    mask_old = wall_mask[i]
+    mask = int(0)
     ln_w = cp.ln_e_wall
     eta_w = damping_coefficient(ln_w, kn, mi)
     for fc in range(6):
@@ -335,16 +316,16 @@ def contact_forces(
         if fc == 4 and outlet_is_open(bnd) and (dist < 0.0 or in_outlet(bnd, xi_, 0.0)):
             # over the opening, or already below the floor plane and leaving through it
             continue
-        who = WALL_PARTNER0 - fc
-        s_old = find_slot(partner_old, base, C, who)
+        had = (mask_old >> fc) & 1
+        kw = fc * stride + i
         xi = wp.vec3(0.0)
-        if s_old >= 0:
-            xi = xi_old[base + s_old]
+        if had != 0:
+            xi = wall_xi[kw]
         overlap = ri - dist
         vrel = vi + wp.cross(wi * ri, n)
         vn = wp.dot(vrel, n)
         vt = vrel - n * vn
-        fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, wp.where(s_old < 0, 1, 0)))
+        fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, 1 - had))
         f -= n * fn
         ft, xi = tangential_spring(rotate_history(xi, n), vt, kt, eta_w * wp.sqrt(cp.kt_ratio),
                                    wp.max(fn, 0.0), cp.mu_wall, dt)
@@ -352,19 +333,16 @@ def contact_forces(
         tq += wp.cross(n * ri, ft)
         if cp.rolling > 0.0:
             mroll += rolling_moment(cp.rolling, ri, overlap, fn)
-        if count < C:
-            partner_new[base + count] = who
-            xi_new[base + count] = xi
-            flag_new[base + count] = SLOT_CONTACT
-        count += 1
+        wall_xi[kw] = xi
+        mask = mask | (1 << fc)
 
     # vertical cylinders, two-sided: contact with the wall sheet at radius R while the centre is within
     # its current height span
-    t = float(time[0])
+    tm = float(time[0])
     for ic in range(n_cyl):
         ca = cyl_a[ic]
         cb = cyl_b[ic]
-        lift = wp.max(t - cb[2], 0.0) * cb[3]
+        lift = wp.max(tm - cb[2], 0.0) * cb[3]
         zb = cb[0] + lift
         if xi_[2] < zb or xi_[2] > zb + cb[1]:
             continue
@@ -380,17 +358,18 @@ def contact_forces(
             dist = -dist
         if dist >= ri:
             continue
-        who = CYL_PARTNER0 - ic
-        s_old = find_slot(partner_old, base, C, who)
+        w = WALL_FACES + ic
+        had = (mask_old >> w) & 1
+        kw = w * stride + i
         xi = wp.vec3(0.0)
-        if s_old >= 0:
-            xi = xi_old[base + s_old]
+        if had != 0:
+            xi = wall_xi[kw]
         overlap = ri - dist
-        vwall = wp.vec3(0.0, 0.0, wp.where(t > cb[2], cb[3], 0.0))
+        vwall = wp.vec3(0.0, 0.0, wp.where(tm > cb[2], cb[3], 0.0))
         vrel = vi - vwall + wp.cross(wi * ri, n)
         vn = wp.dot(vrel, n)
         vt = vrel - n * vn
-        fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, wp.where(s_old < 0, 1, 0)))
+        fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, 1 - had))
         f -= n * fn
         ft, xi = tangential_spring(rotate_history(xi, n), vt, kt, eta_w * wp.sqrt(cp.kt_ratio),
                                    wp.max(fn, 0.0), ca[3], dt)
@@ -398,26 +377,15 @@ def contact_forces(
         tq += wp.cross(n * ri, ft)
         if cp.rolling > 0.0:
             mroll += rolling_moment(cp.rolling, ri, overlap, fn)
-        if count < C:
-            partner_new[base + count] = who
-            xi_new[base + count] = xi
-            flag_new[base + count] = SLOT_CONTACT
-        count += 1
+        wall_xi[kw] = xi
+        mask = mask | (1 << w)
 
-    for s in range(count, C):
-        partner_new[base + s] = -1
-    if count > C:
-        wp.atomic_max(overflow, 0, 1)
-        wp.atomic_max(overflow, 1, count)
+    if mask != mask_old:
+        wall_mask[i] = mask
     force[i] = f
     torque[i] = tq
     roll[i] = mroll
     nbridge_new[i] = nbr
-
-
-@wp.kernel
-def clear_slots(partner: wp.array(dtype=wp.int32)):
-    partner[wp.tid()] = -1
 
 
 @wp.kernel

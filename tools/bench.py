@@ -61,9 +61,9 @@ def lattice_points(n: int, spacing: float, jitter: float = 0.1, seed: int = 0) -
     return ((g + rng.uniform(-jitter, jitter, g.shape)) * spacing).astype(np.float32)
 
 
-# DEM step: contact kernel (own state 56 B, 16 history slots read and written 2 x 16 x 28 B, forces out 28 B)
-# + integrator (~110 B) + grid build (~120 B), neighbours' data assumed cached: ~1200 B per particle-step.
-DEM_BYTES = 1200.0
+# DEM step (Verlet list): own state ~60 B, ~12 listed pairs with their history read and written in place
+# (~300 B), forces and integrator (~100 B); neighbours' data assumed cached: ~450 B per particle-step.
+DEM_BYTES = 450.0
 # ISPH step: per CG iteration an ELL mat-vec over ~60 stored neighbours (column + value, 8 B each) plus
 # ~6 vector streams of 4 B: ~500 B per particle and iteration; plus ~2 kB for predictor, assembly and
 # corrector. Multiplied by the measured iterations per step.

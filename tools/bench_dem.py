@@ -5,7 +5,14 @@ packing is a jittered cubic lattice at spacing 0.98 d in a closed box (every par
 its lattice neighbours), settling under gravity while timed.
 
     python tools/bench_dem.py                 # CPU, small sizes, prints JSON
+    python tools/bench_dem.py cpu 10000 100   # device, particles, steps
+    python tools/bench_dem.py --skin-sweep    # CPU: rebuild frequency and list length against the skin
     python -c "from tools.bench_dem import bench_dem; print(bench_dem('cuda:0', [10**6], 200))"
+
+On CUDA the timed steps are captured once as a graph (an even number of steps: the bridge counts are
+double buffered) and replayed, as ``Simulation.advance`` runs them; the list rebuild is a conditional
+node, so the timing includes the rebuilds the packing needs. ``rebuilds`` counts them where the step runs
+uncaptured (CPU, or a CUDA capture failure).
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import warp as wp
 __all__ = ["bench_dem", "dense_scene"]
 
 
-def dense_scene(n: int, cohesion: bool = False, *, d: float = 0.003):
+def dense_scene(n: int, cohesion: bool = False, *, d: float = 0.003, soil: dict | None = None):
     """A scene dict for about ``n`` particles in a cubic box, every DEM feature on."""
     from warp_sphdem.config import from_dict
     from warp_sphdem.schema import Scene
@@ -33,7 +40,7 @@ def dense_scene(n: int, cohesion: bool = False, *, d: float = 0.003):
         "scene": {"name": f"bench-dem-{n}", "seed": 1},
         "modules": {"gravity": True, "dem": True, "rolling_friction": True, "cohesion": bool(cohesion)},
         "domain": {"lo": [0.0, 0.0, 0.0], "hi": [L, L, 1.5 * L], "walls": ["x-", "x+", "y-", "y+", "z-", "z+"]},
-        "soil": {"diameter": d, "contact_capacity": 16},
+        "soil": {"diameter": d, **(soil or {})},
         "time": {"end": 1.0, "output_interval": 1.0},
         "regions": [{"phase": "soil", "shape": "box", "lo": [0.0, 0.0, 0.0], "hi": [L + 0.49 * s, L + 0.49 * s,
                                                                                   L + 0.49 * s],
@@ -42,41 +49,110 @@ def dense_scene(n: int, cohesion: bool = False, *, d: float = 0.003):
     return from_dict(Scene, data, src="bench_dem")
 
 
-def bench_dem(device: str, sizes: list[int], steps: int, cohesion: bool = False) -> list[dict]:
+def bench_dem(device: str, sizes: list[int], steps: int, cohesion: bool = False, *, soil: dict | None = None,
+              graph: bool = True) -> list[dict]:
     from warp_sphdem.simulation import Simulation
 
     out = []
     for n in sizes:
-        sim = Simulation(dense_scene(n, cohesion), device, log=lambda m: None)
+        sim = Simulation(dense_scene(n, cohesion, soil=soil), device, log=lambda m: None)
         dem = sim.solvers["soil"]
         p = sim.soil
         dt = sim.dt
-        for _ in range(3):  # compile and warm up
+        for _ in range(4):  # compile and warm up (even: the bridge-count buffers return to the start)
             dem.step(dt)
         wp.synchronize_device(sim.device)
+        steps += steps % 2
+        cap = None
+        if graph and sim.device.is_cuda:
+            try:
+                with wp.ScopedCapture(device=sim.device) as c:
+                    for _ in range(steps):
+                        dem.step(dt)
+                cap = c.graph
+                wp.capture_launch(cap)  # the capture only recorded: run once untimed, as a warm-up
+            except Exception as e:  # e.g. a driver without conditional graph nodes: time uncaptured
+                print(f"  graph capture failed ({str(e).splitlines()[0]}); timing uncaptured steps", file=sys.stderr)
+                cap = None
+            wp.synchronize_device(sim.device)
+        r0 = dem.rebuilds
         t0 = time.perf_counter()
-        for _ in range(steps):
-            dem.step(dt)
+        if cap is not None:
+            wp.capture_launch(cap)
+        else:
+            for _ in range(steps):
+                dem.step(dt)
         wp.synchronize_device(sim.device)
         wall = time.perf_counter() - t0
         dem.check()
         dem_bytes = p.bytes() + dem.device_bytes()
+        lens = dem.list_lengths()
         out.append({
             "name": f"dem-cohesion-{p.count}" if cohesion else f"dem-{p.count}",
             "device": str(sim.device),
             "particles": int(p.count),
             "steps": int(steps),
+            "graph": cap is not None,
             "wall_s": wall,
             "particle_steps_per_s": p.count * steps / wall,
             "bytes_per_particle": dem_bytes / p.count,
             "contacts_mean": float(dem.contact_counts().mean()),
+            "neighbor_skin": dem.skin / sim.scene.soil.diameter,
+            "list_mean": float(lens.mean()),
+            "list_max": int(lens.max()),
+            "rebuilds": None if cap is not None else int(dem.rebuilds - r0),
         })
+    return out
+
+
+def skin_sweep(n: int = 4000, steps: int = 400, skins=(0.05, 0.1, 0.15, 0.2, 0.3)) -> list[dict]:
+    """Rebuilds and list length against the skin for a packing that flows: the dense block of
+    :func:`dense_scene` collapsing from a box twice its width after its side walls are removed (the
+    grains spread at up to ~sqrt(g h)), the case where rebuilds cost most."""
+    from warp_sphdem.config import from_dict
+    from warp_sphdem.schema import Scene
+    from warp_sphdem.simulation import Simulation
+
+    out = []
+    for skin in skins:
+        for cohesion in (False, True):
+            sc = dense_scene(n, cohesion, soil={"neighbor_skin": skin})
+            side = sc.domain.hi[0]
+            data = {"scene": {"name": "skin-sweep", "seed": 1},
+                    "modules": {"gravity": True, "dem": True, "rolling_friction": True, "cohesion": cohesion},
+                    "domain": {"lo": [-side, -side, 0.0], "hi": [2 * side, 2 * side, 1.5 * side],
+                               "walls": ["x-", "x+", "y-", "y+", "z-", "z+"]},
+                    "soil": {"diameter": sc.soil.diameter, "neighbor_skin": skin},
+                    "time": {"end": 1.0, "output_interval": 1.0},
+                    "regions": [dict(phase="soil", shape="box", lo=list(sc.regions[0].lo), hi=list(sc.regions[0].hi),
+                                     spacing=sc.regions[0].spacing, jitter=sc.regions[0].jitter)]}
+            sim = Simulation(from_dict(Scene, data, src="skin_sweep"), "cpu", log=lambda m: None)
+            dem = sim.solvers["soil"]
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                dem.step(sim.dt)
+            wall = time.perf_counter() - t0
+            dem.check()
+            lens = dem.list_lengths()
+            vmax = float(np.linalg.norm(sim.soil.v.numpy(), axis=1).max())
+            out.append({"skin": skin, "cohesion": cohesion, "particles": int(sim.soil.count), "steps": steps,
+                        "steps_per_rebuild": steps / max(dem.rebuilds, 1), "list_mean": float(lens.mean()),
+                        "list_max": int(lens.max()), "contacts_mean": float(dem.contact_counts().mean()),
+                        "v_max_end": vmax, "particle_steps_per_s": sim.soil.count * steps / wall})
     return out
 
 
 if __name__ == "__main__":
     wp.config.quiet = True
+    if "--skin-sweep" in sys.argv:
+        print(json.dumps({"skin_sweep": skin_sweep()}, indent=1))
+        sys.exit(0)
     dev = sys.argv[1] if len(sys.argv) > 1 else "cpu"
+    if len(sys.argv) > 2:
+        n, steps = int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 100
+        res = bench_dem(dev, [n], steps) + bench_dem(dev, [n], steps, cohesion=True)
+        print(json.dumps({"results": res}, indent=1))
+        sys.exit(0)
     res = bench_dem(dev, [1000], 100)
     # 1e4 only if it fits in a minute at the measured rate
     rate = res[0]["particle_steps_per_s"]

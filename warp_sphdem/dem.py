@@ -1,11 +1,21 @@
 """DEM soil solver (paper section 3.4-3.6): host orchestration of :mod:`kernels.dem_contact` and
 :mod:`kernels.dem_integrate`.
 
-One step (device work only, fixed launch sequence, no allocation): rebuild the neighbour grid, gather
-the contact forces of each particle (history read from the *old* slot buffers, written to the *new*),
-integrate, swap the slot buffers. Because the buffers swap, a CUDA graph should capture an even number of
-steps. The contact-slot overflow flag is read on the host by :meth:`DemSolver.check` (called at guard
-checks) and :meth:`stats`, which raise :class:`ContactOverflow`.
+One step (device work only, fixed launch sequence, no allocation, no host synchronisation): test whether
+any particle has moved more than half the skin since the last list build (a device flag), rebuild the
+Verlet neighbour list under ``wp.capture_if(flag)`` (grid build, candidate search carrying the pair
+history over, copy back into the primary buffers: :mod:`kernels.dem_neighbors`), gather the contact
+forces of each particle from its list entries (history updated in place), integrate, swap the two bridge
+count buffers. The bridge counts swap every step, so a CUDA graph should capture an even number of steps;
+the list itself always lives in the same buffers. The list overflow flag is read on the host by
+:meth:`DemSolver.check` (called at guard checks) and :meth:`stats`, which raise :class:`ContactOverflow`.
+
+Neighbour list. Candidates are the pairs closer than r_i + r_j + skin, plus the pairs holding a liquid
+bridge (up to r_i + r_j + s_max + skin); ``soil.contact_capacity`` entries per particle (default 32; a
+dense dry packing lists about 6-12, a wet one a few more, one per bridge between separated grains).
+``soil.neighbor_skin`` (fraction of d, default 0.15) trades list length against rebuild frequency
+(measured in ``bench/NOTES.md``). Memory: (16 B, + 8 B wet) x capacity x 2 (the spare list of the build)
+per particle, plus 12 B per wall.
 
 Time step. For a linear spring k between masses with effective mass m_eff the contact lasts
 t_c = pi sqrt(m_eff / k) (undamped); we take the smallest pair mass (two of the lightest particles,
@@ -20,12 +30,11 @@ e = 0.1, a few % at N = 20): scenes that measure e should raise N.
 
 Cohesion (``modules.cohesion``, paper section 3.6, eq. 29): liquid bridges between particle pairs with
 their life cycle in the contact slots (see :mod:`kernels.dem_contact`). The bridge count of each particle
-(``nbridge``, double buffered with the slots) is the number of slots it wrote in the previous step with a
-particle partner; it shares the particle's water among its bridges. Per-pair bridge state lives in the
-slot flags and, with the counts, is part of :meth:`DemSolver.state_arrays`, so a checkpoint continues a
+(``nbridge``, double buffered) is the number of bridges it kept in the previous step; it shares the
+particle's water among its bridges. Per-pair bridge state lives in the list entries and, with the counts, is part of :meth:`DemSolver.state_arrays`, so a checkpoint continues a
 wet run bitwise. The largest bridge is that of two r_max particles with one bridge each, V_max =
 w (rho_s / rho_w) (4/3) pi r_max^3; its rupture distance s_max bounds every bridge, and the neighbour
-grid's cell (2 r_max + s_max, plus 5 % of r_max for round-off) makes the 27-cell query see every pair
+grid's cell (2 r_max + s_max + skin, plus 5 % of r_max for round-off) makes the list build see every pair
 that can hold one. Walls hold no bridges (documented in the kernel module).
 """
 
@@ -40,12 +49,14 @@ from .config import SceneError
 from .grid import NeighborGrid
 from .kernels import dem_contact as dc
 from .kernels import dem_integrate as di
+from .kernels import dem_neighbors as dn
+from .kernels import neighbors as nk
 
 __all__ = ["DemSolver", "ContactOverflow"]
 
 
 class ContactOverflow(SceneError):
-    """A particle had more contacts than ``soil.contact_capacity`` history slots."""
+    """A particle had more neighbour-list candidates than ``soil.contact_capacity`` entries."""
 
 
 def _ln_e(e: float, key: str) -> float:
@@ -118,15 +129,33 @@ class DemSolver:
         self.cyl_b = wp.array(np.asarray(b, np.float32), dtype=wp.vec4, device=dev)
         self.n_cyl = len(cyl)
 
-        # history slots, double buffered
-        self.partner = [wp.full(n * C, -1, dtype=wp.int32, device=dev) for _ in range(2)]
-        self.xi = [wp.zeros(n * C, dtype=wp.vec3, device=dev) for _ in range(2)]
-        self.flag = [wp.zeros(n * C, dtype=wp.int32, device=dev) for _ in range(2)]
-        self.nbridge = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
-        # per-slot cache of the toroid solve (kernels.dem_contact); a size-1 dummy when dry
+        if self.n_cyl > 32 - dc.WALL_FACES:
+            raise SceneError(f"{sc.scene.name}: domain.cylinders: {self.n_cyl} walls; allowed: at most "
+                             f"{32 - dc.WALL_FACES} with DEM")
+        skin_frac = float(getattr(soil, "neighbor_skin", 0.15))
+        self.skin = skin_frac * float(soil.diameter)
+
+        # Verlet list (kernels.dem_neighbors): primary buffers (history updated in place) and the spare
+        # buffers the build writes before copying back
+        self.stride = n
+        self.order = wp.array(np.arange(n, dtype=np.int32), device=dev)
+        self.rank = wp.array(np.arange(n, dtype=np.int32), device=dev)
+        self.count = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.entry = [wp.zeros(n * C, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.xi_h = [wp.zeros(n * C, dtype=wp.vec3, device=dev) for _ in range(2)]
+        # per-entry cache of the toroid solve (kernels.dem_contact); a size-1 dummy when dry
         nb = n * C if mods.cohesion else 1
         self.bvol = [wp.zeros(nb, dtype=float, device=dev) for _ in range(2)]
         self.bforce = [wp.zeros(nb, dtype=float, device=dev) for _ in range(2)]
+        # positions at the last build; FAR everywhere makes the first step build
+        self.x_build = wp.full(n, wp.vec3(1.0e30, 1.0e30, 1.0e30), dtype=wp.vec3, device=dev)
+        self.rebuild_flag = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.rebuilds = 0  # host count of builds run outside a graph (diagnostics)
+        n_wall = dc.WALL_FACES + self.n_cyl
+        self.wall_mask = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.wall_xi = wp.zeros(n * n_wall, dtype=wp.vec3, device=dev)
+        self.n_wall = n_wall
+        self.nbridge = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
         self.cur = 0
         self.force = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.torque = wp.zeros(n, dtype=wp.vec3, device=dev)
@@ -136,7 +165,7 @@ class DemSolver:
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
         self.time = wp.zeros(1, dtype=wp.float64, device=dev)
 
-        self.cell_size = 2.0 * self.r_max + self.bridge_search + 0.05 * self.r_max
+        self.cell_size = 2.0 * self.r_max + self.bridge_search + self.skin + 0.05 * self.r_max
         self.grid = NeighborGrid(dom.lo, dom.hi, self.cell_size, n, device=dev)
         self._checked_step = -1
 
@@ -162,14 +191,17 @@ class DemSolver:
         if p.count == 0:
             return
         o, nw = self.cur, 1 - self.cur
-        self.grid.build(p.x, p.active, p.count)
+        self.rebuild_flag.zero_()
+        wp.launch(dn.displacement_check, dim=p.count,
+                  inputs=[p.x, p.active, self.x_build, float((0.5 * self.skin) ** 2), self.rebuild_flag],
+                  device=self.device)
+        wp.capture_if(self.rebuild_flag, on_true=self._build_list)
         wp.launch(dc.contact_forces, dim=p.count,
-                  inputs=[self.grid.view, self.sim.boundary, self.params, p.x, p.v, self.omega, p.radius, p.mass,
-                          p.active, p.fixed, p.saturation, self.cyl_a, self.cyl_b, self.n_cyl, self.time, float(dt),
-                          self.partner[o], self.xi[o], self.flag[o], self.nbridge[o],
-                          self.partner[nw], self.xi[nw], self.flag[nw], self.nbridge[nw],
-                          self.bvol[o], self.bforce[o], self.bvol[nw], self.bforce[nw],
-                          self.force, self.torque, self.roll, self.overflow],
+                  inputs=[self.sim.boundary, self.params, self.order, self.count[0], self.entry[0], self.xi_h[0],
+                          self.bvol[0], self.bforce[0], self.stride, self.wall_mask, self.wall_xi,
+                          p.x, p.v, self.omega, p.radius, p.mass, p.active, p.fixed, p.saturation,
+                          self.cyl_a, self.cyl_b, self.n_cyl, self.time, float(dt),
+                          self.nbridge[o], self.nbridge[nw], self.force, self.torque, self.roll],
                   device=self.device)
         wp.launch(di.integrate, dim=p.count,
                   inputs=[p.x, p.v, self.omega, p.radius, p.mass, p.active, p.fixed, self.force, self.torque,
@@ -178,20 +210,103 @@ class DemSolver:
                   device=self.device)
         self.cur = nw
 
+    def _build_list(self):
+        """Rebuild the Verlet list (device work only; run under ``wp.capture_if``)."""
+        p = self.p
+        self.rebuilds += 1
+        # NeighborGrid.build without its scan (a scan allocates temporaries, which a conditional CUDA
+        # graph body cannot hold): the radix sort, then the cell ranges by binary search
+        g = self.grid
+        wp.launch(nk.assign_cells, dim=p.count, inputs=[g.view, p.x, p.active, g.cell_count, g.keys, g.values],
+                  device=self.device)
+        wp.utils.radix_sort_pairs(g.keys, g.values, p.count)
+        wp.launch(dn.cell_ranges, dim=g.cell_count, inputs=[g.keys, p.count, g.cell_start, g.cell_end],
+                  device=self.device)
+        cp = self.params
+        wp.launch(dn.build_list, dim=p.count,
+                  inputs=[self.grid.view, p.x, p.radius, p.active, p.fixed, float(self.skin), float(cp.bridge_search),
+                          self.capacity, self.stride, cp.cohesion, self.rank,
+                          self.count[0], self.entry[0], self.xi_h[0], self.bvol[0], self.bforce[0],
+                          self.order, self.count[1], self.entry[1], self.xi_h[1], self.bvol[1], self.bforce[1],
+                          self.x_build, self.overflow],
+                  device=self.device)
+        for a in (self.count, self.entry, self.xi_h, self.bvol, self.bforce):
+            wp.copy(a[0], a[1])
+
     # ---- host side --------------------------------------------------------------------------------------
     def check(self):
-        """Raise :class:`ContactOverflow` if any particle had more contacts than slots (host sync)."""
+        """Raise :class:`ContactOverflow` if a list build found more candidates than entries (host sync)."""
         ov = self.overflow.numpy()
         if ov[0]:
             C = self.capacity
             raise ContactOverflow(
-                f"{self.sim.scene.scene.name}: soil.contact_capacity: {C} history slots overflowed "
-                f"(a particle had {int(ov[1])} contacts by step {self.sim.step_count}); allowed: 4 .. 64, "
-                f"set at least {int(ov[1])}")
+                f"{self.sim.scene.scene.name}: soil.contact_capacity: {C} neighbour-list entries overflowed "
+                f"(a particle had {int(ov[1])} candidate partners within r_i + r_j + skin, or bridges, by step "
+                f"{self.sim.step_count}); allowed: 4 .. 64, set at least {int(ov[1])}")
+
+    def slots(self):
+        """Host view of the history in the old per-particle slot form (tests, energy, statistics): arrays
+        (count, capacity + walls) of partner (j >= 0, ``WALL_PARTNER0 - f`` for face f, ``CYL_PARTNER0 - c``
+        for cylinder c, -1 empty; compact: the list entries in state != 0 in list order, then the walls
+        touched last step), ``xi`` (m) and state."""
+        n, C, W = self.p.count, self.capacity, self.n_wall
+        S = C + W
+        part = np.full((n, S), -1, np.int32)
+        xi = np.zeros((n, S, 3), np.float32)
+        flag = np.zeros((n, S), np.int32)
+        if n == 0:
+            return part, xi, flag
+        N = self.stride
+        rank = self.rank.numpy()[:n]
+        cnt = self.count[0].numpy()[rank]
+        ent = self.entry[0].numpy().reshape(C, N)[:, rank].T  # (n, C)
+        exi = self.xi_h[0].numpy().reshape(C, N, 3)[:, rank].transpose(1, 0, 2)
+        mask = self.wall_mask.numpy()[:n]
+        wxi = self.wall_xi.numpy().reshape(W, N, 3)[:, :n].transpose(1, 0, 2)
+        for i in range(n):
+            k = 0
+            for s_ in range(int(cnt[i])):
+                st = int(ent[i, s_]) & 3
+                if st:
+                    part[i, k], flag[i, k] = int(ent[i, s_]) >> 2, st
+                    if st == dc.SLOT_CONTACT:
+                        xi[i, k] = exi[i, s_]
+                    k += 1
+            for w in range(W):
+                if (int(mask[i]) >> w) & 1:
+                    part[i, k] = dc.WALL_PARTNER0 - w if w < dc.WALL_FACES else dc.CYL_PARTNER0 - (w - dc.WALL_FACES)
+                    xi[i, k] = wxi[i, w]
+                    flag[i, k] = dc.SLOT_CONTACT
+                    k += 1
+        return part, xi, flag
+
+    def _slot_view(self, which: int):
+        a = self.slots()[which]
+        v = wp.array(a.reshape(-1, 3) if a.ndim == 3 else a.reshape(-1), dtype=wp.vec3 if a.ndim == 3 else wp.int32,
+                     device=self.device)
+        return [v, v]  # indexable by ``cur`` like the old double buffers
+
+    partner = property(lambda self: self._slot_view(0), doc="old-style slot partners (host view, tests)")
+    xi = property(lambda self: self._slot_view(1), doc="old-style slot springs in m (host view, tests)")
+    flag = property(lambda self: self._slot_view(2), doc="old-style slot states (host view, tests)")
+
+    def _entry_states(self) -> np.ndarray:
+        """(count, capacity) pair states of the list entries, 0 past each particle's list (host)."""
+        n, C = self.p.count, self.capacity
+        rank = self.rank.numpy()[:n]
+        st = self.entry[0].numpy().reshape(C, self.stride)[:, rank].T & 3
+        st[np.arange(C)[None, :] >= self.count[0].numpy()[rank][:, None]] = 0
+        return st
 
     def contact_counts(self) -> np.ndarray:
-        part = self.partner[self.cur].numpy()[: self.p.count * self.capacity].reshape(-1, self.capacity)
-        return (part != -1).sum(axis=1)
+        """Pairs with history (contacts and bridges) plus walls touched, per particle (host)."""
+        mask = self.wall_mask.numpy()[: self.p.count]
+        walls = sum(((mask >> w) & 1) for w in range(self.n_wall))
+        return (self._entry_states() != 0).sum(axis=1) + walls
+
+    def list_lengths(self) -> np.ndarray:
+        """Neighbour-list candidates per particle (host)."""
+        return self.count[0].numpy()[self.rank.numpy()[: self.p.count]]
 
     def stats(self) -> dict:
         self.check()
@@ -205,30 +320,33 @@ class DemSolver:
             "contacts_mean": float(cnt[live].mean()) if live.any() else 0.0,
             "contacts_max": int(cnt.max()),
             "contact_capacity": self.capacity,
+            "neighbor_list_max": int(self.list_lengths().max()),
             "retired": int((~live).sum()),
             "omega_max": float(np.linalg.norm(w[live], axis=1).max()) if live.any() else 0.0,
         }
         if self.params.cohesion:
             nb = self.nbridge[self.cur].numpy()[: p.count]
-            flag = self.flag[self.cur].numpy()[: p.count * self.capacity]
             out["bridges_mean"] = float(nb[live].mean()) if live.any() else 0.0
-            # pairs held only by a liquid bridge (apart, short of rupture); each pair has two slots
-            out["bridges_apart"] = int((flag[self.partner[self.cur].numpy()[: p.count * self.capacity] >= 0]
-                                        == dc.SLOT_BRIDGE).sum() // 2)
+            # pairs held only by a liquid bridge (apart, short of rupture); each pair has two entries
+            out["bridges_apart"] = int((self._entry_states() == dc.SLOT_BRIDGE).sum() // 2)
         return out
 
     def state_arrays(self) -> dict:
-        c = self.cur
-        return {"contact_partner": self.partner[c], "contact_xi": self.xi[c], "contact_flag": self.flag[c],
-                "bridge_count": self.nbridge[c], "time": self.time}
+        """The list with its history (``contact_flag``: 4 j + state per entry), its order and build
+        positions, the wall springs and the bridge counts: a checkpoint continues bitwise."""
+        return {"contact_flag": self.entry[0], "contact_xi": self.xi_h[0], "contact_count": self.count[0],
+                "list_order": self.order, "list_rank": self.rank, "list_x_build": self.x_build,
+                "wall_mask": self.wall_mask, "wall_xi": self.wall_xi,
+                "bridge_count": self.nbridge[self.cur], "time": self.time}
 
     def after_load(self):
         self.overflow.zero_()
-        for a in self.bvol:  # the cache belonged to the slots before the load
+        for a in self.bvol:  # the cache belonged to the entries before the load
             a.zero_()
 
     def device_bytes(self) -> int:
-        arrs = self.partner + self.xi + self.flag + self.nbridge + self.bvol + self.bforce
+        arrs = self.count + self.entry + self.xi_h + self.nbridge + self.bvol + self.bforce
+        arrs += [self.order, self.rank, self.x_build, self.rebuild_flag, self.wall_mask, self.wall_xi]
         arrs += [self.force, self.torque, self.roll, self.overflow, self.time, self.cyl_a, self.cyl_b]
         return int(sum(a.capacity for a in arrs)) + int(self.grid.bytes)
 
@@ -265,8 +383,8 @@ class DemSolver:
             a = f // 2
             dist = (x[idx, a] - lo[a]) if f % 2 == 0 else (hi[a] - x[idx, a])
             el += 0.5 * k * (np.maximum(r[idx] - dist, 0.0) ** 2).sum()
-        xi = self.xi[self.cur].numpy()[: n * self.capacity].reshape(n, self.capacity, 3).astype(np.float64)
-        part = self.partner[self.cur].numpy()[: n * self.capacity].reshape(n, self.capacity)
+        part, xi, _ = self.slots()
+        xi = xi.astype(np.float64)
         s2 = (xi ** 2).sum(-1)
         wall = part < -1
         pair = part >= 0

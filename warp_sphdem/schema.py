@@ -123,7 +123,10 @@ class Soil:
     contact_angle: float = F(0.0, lo=0.0, hi=math.pi / 2, unit="rad")
     saturated_cohesion_factor: float = F(0.2, lo=0.0, hi=1.0,
                                          doc="cohesion of saturated soil relative to unsaturated (section 5.2)")
-    contact_capacity: int = F(16, lo=4, hi=64, doc="contacts stored per particle (history slots)")
+    contact_capacity: int = F(32, lo=4, hi=64, doc="neighbour-list entries per particle: partners within "
+                                                 "r_i + r_j + skin plus bridged pairs (history kept per entry)")
+    neighbor_skin: float = F(0.15, lo=0.01, hi=1.0, doc="Verlet-list skin as a fraction of d: the list is rebuilt "
+                                                       "when a particle has moved half of it")
 
 
 @dataclass
