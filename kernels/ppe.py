@@ -9,10 +9,8 @@ definite once Dirichlet rows exist), so conjugate gradients applies:
 
 - free-surface particles (number-density criterion, see ``sph_predictor``) and retired ones are
   Dirichlet rows P = 0 (identity row, no column coupling: neighbours add |c_ij| to their diagonal only);
-- wall/dummy neighbours carry P_w = max(P_i + offset, 0) (:func:`wall_pressure_offset`): where
-  P_i + offset > 0 they add the known offset to b (a Neumann condition; Asai et al. 2012), elsewhere
-  (walls above the water line) they are P = 0 neighbours and add |c_iw| to K_ii; the branch is chosen
-  with the previous step's P_i (first step: the offset branch), so the system stays linear and SPD;
+- wall/dummy neighbours carry P_w = P_i + offset (:func:`wall_pressure_offset`, linear, unclamped):
+  the known offset goes to b (a Neumann condition; Asai et al. 2012), so K stays symmetric;
 - a closed box has no free surface and K has the constant null space; then the first active particle
   (lowest index) is pinned to P = 0, i.e. pressure is gauge pressure relative to it.
 
@@ -28,6 +26,19 @@ wp.set_module_options({"enable_backward": False})  # forward only: halves compil
 from .neighbors import Grid, grid_cell, grid_cell_id
 from .sph_kernel import (SphParams, divergence_pair, grad_w, inertial_coefficient, laplacian_coefficient,
                          wall_pressure_offset)
+
+
+@wp.func
+def density_error(rho_i: float, rho_0: float):
+    """rho_0 - <rho_i> of eq. 19 (kg/m^3), counted only where negative (compression).
+
+    The kernel sum of a particle within 2.4 d of the free surface is cut by the surface and reads low
+    without any expansion (down to ~0.8 rho_0 on the surface layer, 0.95-1 on the layers below it), and
+    a relaxation source there compresses the surface region (measured: -4 % volume in the a/8 dam break
+    with alpha = 0, the spurious source adds to it). A truncated support can only lower the sum, so an
+    excess over rho_0 is unambiguous compression: that part is relaxed (the density-invariance idea of
+    Shao & Lo 2003 and Asai et al. 2012, restricted to the sign the summation density measures)."""
+    return wp.min(rho_0 - rho_i, 0.0)
 
 
 @wp.func
@@ -85,7 +96,6 @@ def ppe_assemble(
     xi = x_all[i]
     vi = v_star[i]
     rho_i = density[i]
-    p_prev = pressure[i]
     r2max = prm.radius * prm.radius
     kii = float(0.0)
     div = float(0.0)
@@ -110,17 +120,15 @@ def ppe_assemble(
                                     # of the mirrored pressure goes to b
                                     cij = laplacian_coefficient(xij, prm.wall_mass, rho_i, rho_i, prm.h, prm.eta2)
                                     off = wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid], vi,
-                                                               prm.gravity, prm.rho_f, dt)
-                                    # P_w = max(P_i + off, 0): a wall above the water line pulls nothing.
-                                    # Which branch holds is taken from the previous step's P_i (known
-                                    # after the first solve), so the system stays linear and SPD
-                                    if have_p[0] != 0 and p_prev + off < 0.0:
-                                        kii -= cij
-                                    else:
-                                        wall -= cij * off
+                                                               prm.gravity, prm.rho_f, dt, 0)
+                                    # P_w = P_i + off, unclamped: above the water line that is negative,
+                                    # the linear extension of the hydrostatic field, so a linear P
+                                    # satisfies the truncated rows near the surface (a P_w = 0 there
+                                    # acts as a second free surface and pulls P down)
+                                    wall -= cij * off
     eps = porosity[i]
     src = inertial_coefficient(eps) / eps * (prm.rho_f / dt * div
-                                              + prm.relaxation * (eps * prm.rho_f - rho_i) / (dt * dt))
+                                              + prm.relaxation * density_error(rho_i, eps * prm.rho_f) / (dt * dt))
     rhs[i] = -src + wall
     if kii <= 0.0:
         # no water neighbour at all: nothing couples this particle; hold it at P = 0

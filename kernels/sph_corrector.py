@@ -12,7 +12,8 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward only: halves compile time
 
 from .neighbors import Grid, grid_cell, grid_cell_id
-from .sph_kernel import SphParams, gradient_pair, grad_w, inertial_coefficient, wall_pressure_offset
+from .sph_kernel import (SphParams, corrected_gradient, correction_moment_pair, gradient_difference_pair,
+                         gradient_pair, grad_w, inertial_coefficient, wall_pressure_offset)
 
 
 @wp.kernel
@@ -26,6 +27,7 @@ def correct_and_move(
     porosity: wp.array(dtype=float),
     density: wp.array(dtype=float),
     pressure: wp.array(dtype=float),
+    free_surface: wp.array(dtype=wp.int32),
     v_star: wp.array(dtype=wp.vec3),
     dt: float,
     v: wp.array(dtype=wp.vec3),
@@ -43,6 +45,9 @@ def correct_and_move(
     p_i = pressure[i]
     r2max = prm.radius * prm.radius
     gp = wp.vec3(0.0, 0.0, 0.0)
+    raw = wp.vec3(0.0, 0.0, 0.0)
+    bm = wp.mat33(0.0)
+    wall_vol = prm.wall_mass / prm.rho_f
     c = grid_cell(grid, xi)
     for dz in range(-1, 2):
         for dy in range(-1, 2):
@@ -56,15 +61,25 @@ def correct_and_move(
                             if wp.dot(xij, xij) < r2max:
                                 gw = grad_w(xij, prm.h)
                                 if j < prm.n_fluid:
-                                    gp += gradient_pair(p_i, pressure[j], mass[j], rho_i, density[j], gw)
+                                    pj = pressure[j]
+                                    vol_j = mass[j] / density[j]
+                                    gp += gradient_pair(p_i, pj, mass[j], rho_i, density[j], gw)
                                 else:
-                                    pw = wp.max(p_i + wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid],
-                                                                           vs, prm.gravity, prm.rho_f, dt), 0.0)
-                                    gp += gradient_pair(p_i, pw, prm.wall_mass, rho_i, rho_i, gw)
+                                    pj = p_i + wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid], vs,
+                                                                    prm.gravity, prm.rho_f, dt, free_surface[i])
+                                    vol_j = wall_vol
+                                    gp += gradient_pair(p_i, pj, prm.wall_mass, rho_i, rho_i, gw)
+                                raw += gradient_difference_pair(p_i, pj, vol_j, gw)
+                                bm += correction_moment_pair(xij, vol_j, gw)
     eps = porosity[i]
-    # 1/rho_i rather than eq. 17's 1/rho_f: with eq. 13's rho_i prefactor the pair forces are then
-    # m_i m_j (P_i/rho_i^2 + P_j/rho_j^2) grad W, equal and opposite; with 1/rho_f a free-surface particle
-    # (rho_i < rho_f, cut support) would feel only rho_i/rho_f of the push that holds it up
-    vn = vs - gp * (eps * dt / (inertial_coefficient(eps) * rho_i))
+    rho_div = rho_i
+    if prm.gradient_correction != 0:
+        # consistent also where the free surface cuts the support (eq. 13 gives a surface particle about
+        # half of rho g); eq. 17 then as written, with 1/rho_f
+        gp = corrected_gradient(bm, raw, prm.correction_det_min)
+        rho_div = prm.rho_f
+    # eq. 13 (correction off): 1/rho_i rather than eq. 17's 1/rho_f: with eq. 13's rho_i prefactor the pair
+    # forces are then m_i m_j (P_i/rho_i^2 + P_j/rho_j^2) grad W, equal and opposite
+    vn = vs - gp * (eps * dt / (inertial_coefficient(eps) * rho_div))
     v[i] = vn
     x[i] = xi + vn * (dt / eps)

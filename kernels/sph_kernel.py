@@ -75,6 +75,33 @@ def gradient_pair(pi: float, pj: float, mj: float, rho_i: float, rho_j: float, g
 
 
 @wp.func
+def gradient_difference_pair(pi: float, pj: float, vol_j: float, gw: wp.vec3):
+    """One neighbour's share of the difference-form gradient sum_j V_j (P_j - P_i) grad_i W (Pa/m), the
+    form the kernel gradient correction renormalises (Bonet & Lok 1999, Comput. Methods Appl. Mech. Eng.
+    180:97, eq. 17-18); V_j = m_j / rho_j (m^3)."""
+    return gw * (vol_j * (pj - pi))
+
+
+@wp.func
+def correction_moment_pair(xij: wp.vec3, vol_j: float, gw: wp.vec3):
+    """One neighbour's share of B_i = sum_j V_j (x_j - x_i) (x) grad_i W (dimensionless), the first-moment
+    matrix of Bonet & Lok (1999) eq. 18; B_i = I for a full, uniform support."""
+    return wp.outer(-xij, gw) * vol_j
+
+
+@wp.func
+def corrected_gradient(b: wp.mat33, raw: wp.vec3, det_min: float):
+    """B_i^-T raw: the first-order consistent gradient (Bonet & Lok 1999; in ISPH Lind et al. 2012,
+    J. Comput. Phys. 231:1499, and Khayyer & Gotoh 2011). It is exact for a linear field also where the
+    support is truncated (free surface), so a surface particle at P = 0 is held up by the full rho g.
+    Where B_i is near singular (det < det_min: a splash particle with a few neighbours in a line or a
+    plane) the raw sum is returned."""
+    if wp.determinant(b) < det_min:
+        return raw
+    return wp.inverse(wp.transpose(b)) * raw
+
+
+@wp.func
 def laplacian_coefficient(xij: wp.vec3, mj: float, rho_i: float, rho_j: float, h: float, eta2: float):
     """c_ij of paper eq. 14, <lap phi_i> = sum_j c_ij (phi_i - phi_j), in 1/m^2 per unit of phi:
     c_ij = m_j (rho_i + rho_j)/(rho_i rho_j) (x_ij . grad_i W)/(r^2 + eta^2) <= 0, eta^2 = 1e-4 (h_p/2)^2
@@ -124,21 +151,31 @@ class SphParams:
     turbulence: int  # 1: add nu_T to nu_E (eq. 4)
     fs_threshold: float  # number-density ratio below which a particle is free surface
     relaxation: float  # alpha of eq. 19
+    gradient_correction: int  # 1: grad P by corrected_gradient, 0: plain eq. 13
+    correction_det_min: float  # det B_i below which the correction is skipped
     gravity: wp.vec3  # m/s^2
 
 
 @wp.func
 def wall_pressure_offset(xi: wp.vec3, xw: wp.vec3, nw: wp.vec3, vstar_i: wp.vec3, g: wp.vec3, rho_f: float,
-                         dt: float):
+                         dt: float, separate: int):
     """P_w - P_i (Pa) seen by fluid particle i at the wall/dummy particle w: the dummy-particle pressure
     mirror (Asai et al. 2012, hydrostatic extrapolation of Adami et al. 2012 eq. 27 with a resting wall).
 
     Along the wall (tangential offset) the pressure varies hydrostatically, rho_f g_t . dx; across it the
-    Neumann condition of the projection, dP/dn = rho_f (v*_i . n)/dt, stops the normal velocity (n points
-    out of the water into the wall; only approach, v* . n > 0, is resisted, so water can leave a wall).
-    At rest v* = g dt and the offset is rho_f g . dx: the hydrostatic mirror.
+    Neumann condition of the projection, dP/dn = rho_f (v*_i . n)/dt (Cummins & Rudman 1999, J. Comput.
+    Phys. 152:584), removes the normal velocity (n points out of the water into the wall). At rest
+    v* = g dt and the offset is rho_f g . dx: the hydrostatic mirror.
+
+    The condition is linear for particles inside the water (``separate = 0``): clipping it to approach
+    only (v* . n > 0) there leaves a wall-normal mode that the projection does not see (the column can lift
+    off the floor), and that mode grows by ~7 % per step whatever dt (measured in the hydrostatic tank).
+    A free-surface particle (``separate = 1``, P = 0) is resisted only when approaching, so the water
+    surface can leave a wall (no sticking) where the pressure has dropped to zero.
     """
     dx = xw - xi
     gt = g - nw * wp.dot(g, nw)
-    vn = wp.max(wp.dot(vstar_i, nw), 0.0)
+    vn = wp.dot(vstar_i, nw)
+    if separate != 0:
+        vn = wp.max(vn, 0.0)
     return rho_f * (wp.dot(gt, dx) + vn / dt * wp.dot(nw, dx))

@@ -9,17 +9,39 @@ One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no
    ``warp.optim.linear.cg`` and the Jacobi (``"diag"``) preconditioner, tolerance ``water.ppe_tolerance``
    relative to |b|, at most ``water.ppe_max_iterations`` iterations; iterations and final residual are
    accumulated in device arrays that :meth:`IsphSolver.stats` reads;
-4. corrector: eq. 17 and the position update.
+4. corrector: eq. 17 and the position update x += dt v / eps.
 
 Porosity enters every operator as the per-particle field ``porosity`` (1 for clear water) and the
-porous resistance gamma of eq. 16 as the per-particle vec3 field ``resistance`` (m/s^2, zero here); the
-coupling solver fills both. ``v`` holds the Darcy velocity eps v_f.
+porous resistance gamma of eq. 16 as the per-particle vec3 field ``resistance`` (per unit mass, m/s^2,
+subtracted from g in the predictor; zero here); the coupling solver fills both. ``p.v`` holds the Darcy
+velocity v_bar = eps v_f (eq. 1); particles move with the intrinsic velocity v_f = v_bar / eps.
+
+Pressure gradient (corrector): by default (``water.gradient_correction = true``) the first-order
+consistent gradient B_i^-T sum_j V_j (P_j - P_i) grad W (Bonet & Lok 1999; in ISPH Lind et al. 2012),
+exact for a linear P even where the free surface cuts the support, so the surface layer at P = 0 is held
+by the full rho g; eq. 17 is then used with 1/rho_f as written. With the switch off, eq. 13 as written
+(symmetric form, divided by rho_i: pairwise momentum conservation), which gives a surface particle about
+half of rho g. Measured (hydrostatic ci / dam break a/d = 8, 12, 16): eq. 13: 27 % spurious velocity
+in the tank, dam-break volume drift 1.7 / 0.78 / 0.20 %; corrected: 0.03 % in the tank, drift
+2.3 / 2.6 / 2.1 %; corrected on free-surface particles only: 6 % in the tank, 1.05 % at a/d = 8. The
+corrected form is not pairwise conservative (the known reason for particle shifting in Lind et al. 2012,
+not implemented), so the hydrostatic scene uses it (default) and the dam-break scene sets it off.
+
+Density relaxation (eq. 19): applied to compression only (``ppe.density_error``), because the kernel sum
+reads low near the free surface without any expansion.
+
+Stability notes (hydrostatic tank, measured with the ``ci`` preset): (1) wall particles above the water
+line carry the unclamped hydrostatic extension P_i + offset (negative there); a clamp at 0 makes them a
+second free surface and pulls the near-surface pressure down; (2) the wall-normal Neumann condition is
+linear for interior particles: clipping it to approach only left a lift-off mode that grew by ~7 % per
+step at any dt (this was the instability with "smaller dt is worse"); only free-surface particles may
+leave a wall.
 
 Walls: every box face named in ``domain.walls`` gets ``WALL_LAYERS`` layers of fixed wall/dummy particles
 on the water's lattice outside the box (kept out of the water ``Particles``). They complete the kernel
 support (density, no false free surface), are at rest for viscosity (no-slip) and carry the mirrored
 pressure of :func:`~warp_sphdem.kernels.sph_kernel.wall_pressure_offset` (Neumann condition: no leak;
-only approach is resisted, so water can separate and does not stick). The floor outlet
+for free-surface particles only approach is resisted, so the water surface can separate). The floor outlet
 (``domain.outlet``) has no wall particles, so water falls through and ``kernels/guard.py`` retires it.
 
 CG on the CPU checks the residual every iteration on the host (CPU kernels are synchronous, so the
@@ -52,6 +74,7 @@ KERNEL_RADIUS_FACTOR = 2.4  # kernel support radius / initial spacing d (paper s
 WALL_LAYERS = 3  # 3 d > 2.4 d: a full support even for water pressed 0.5 d into the wall layer
 DT_LIMIT_FACTOR = 2.0  # dt_limit = 2 x dt_suggested (CFL up to 2 time.cfl, viscous up to 2 time.viscous_number)
 ELL_CAPACITY = 96  # stored off-diagonals per row; 2.4 d holds ~57 lattice neighbours
+CORRECTION_DET_MIN = 0.05  # det B_i below which grad P stays uncorrected (a half support has det ~ 0.5)
 PPE_MODE = "ell"  # "ell" or "matrix_free"; see the module docstring
 
 
@@ -162,6 +185,8 @@ class IsphSolver:
         prm.turbulence = 1 if sc.modules.turbulence else 0
         prm.fs_threshold = float(w.free_surface_threshold)
         prm.relaxation = float(w.relaxation)
+        prm.gradient_correction = 1 if w.gradient_correction else 0
+        prm.correction_det_min = CORRECTION_DET_MIN
         prm.gravity = sim.gravity
         self.prm = prm
 
@@ -278,7 +303,8 @@ class IsphSolver:
     def stage_corrector(self, dt: float):
         p, f, g = self.p, self.p.fields, self.grid.view
         self._launch(corr.correct_and_move, [g, self.prm, self.x_all, self.wall_normal, p.active, p.mass,
-                                             f["porosity"], f["density"], f["pressure"], self.v_star, float(dt),
+                                             f["porosity"], f["density"], f["pressure"], f["free_surface"], self.v_star,
+                                             float(dt),
                                              p.v, p.x])
 
     def _matvec(self, x, y, z, alpha, beta):

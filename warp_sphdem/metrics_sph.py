@@ -68,6 +68,7 @@ class _WaterMetric:
             self.v0 = v
         elif v > 0:
             self.vol_drift = max(self.vol_drift, abs(v / self.v0 - 1.0))
+        return v / self.v0 if self.v0 else 1.0
 
     def _common(self):
         st = self.solver.stats()
@@ -141,7 +142,8 @@ class DamBreak(_WaterMetric):
     """Martin & Moyce (1952) surge front. ``front``: [[T, Z], ...] per frame with T = t sqrt(2 g / a),
     Z = x_front / a, x_front = (largest x of an active particle) + d/2 - x_wall (the particle's cell
     face); a = initial column width. ``front_rms_error`` / ``front_max_error``: deviation of Z from the
-    table at the table's T values within the simulated range (linear interpolation of the run)."""
+    table at the table's T values within the simulated range (linear interpolation of the run).
+    ``volume_rel``: [[T, V/V0], ...] per frame (V as for ``volume_drift_rel``)."""
 
     def __init__(self, sim):
         super().__init__(sim)
@@ -151,6 +153,7 @@ class DamBreak(_WaterMetric):
         self.a = float(x[:, 0].max() + 0.5 * self.d - self.x_wall)
         self.g = float(np.linalg.norm(sim.scene.domain.gravity))
         self.front = []
+        self.volume = []  # [[T, V/V0], ...]
         self.ref = load_martin_moyce()["front"]
 
     def frame(self, sim, fields):
@@ -158,13 +161,16 @@ class DamBreak(_WaterMetric):
         live = f["active"] != 0
         if not live.any():
             return
-        self._track_volume(f)
+        vrel = self._track_volume(f)
         xf = float(f["position"][live, 0].max()) + 0.5 * self.d - self.x_wall
-        self.front.append([sim.time * math.sqrt(2.0 * self.g / self.a), xf / self.a])
+        T = sim.time * math.sqrt(2.0 * self.g / self.a)
+        self.front.append([T, xf / self.a])
+        self.volume.append([T, vrel])
 
     def result(self, sim):
         fr = np.asarray(self.front) if self.front else np.zeros((0, 2))
-        out = {"front": [[float(t), float(z)] for t, z in fr], "column_width_m": self.a}
+        out = {"front": [[float(t), float(z)] for t, z in fr], "column_width_m": self.a,
+               "volume_rel": [[float(t), float(v)] for t, v in self.volume]}
         if len(fr) >= 2:
             T, Z = self.ref[:, 0], self.ref[:, 1]
             sel = (T >= fr[0, 0]) & (T <= fr[-1, 0])
