@@ -9,7 +9,8 @@ definite once Dirichlet rows exist), so conjugate gradients applies:
 
 - free-surface particles (number-density criterion, see ``sph_predictor``) and retired ones are
   Dirichlet rows P = 0 (identity row, no column coupling: neighbours add |c_ij| to their diagonal only);
-- wall/dummy neighbours carry P_w = P_i + offset (:func:`wall_pressure_offset`, linear, unclamped):
+- wall/dummy neighbours (mass eps_i rho_f d^3 as seen by i, ``wall_mass_seen``) carry
+  P_w = P_i + offset (:func:`wall_pressure_offset`, linear, unclamped):
   the known offset goes to b (a Neumann condition; Asai et al. 2012), so K stays symmetric;
 - a closed box has no free surface and K has the constant null space; then the first active particle
   (lowest index) is pinned to P = 0, i.e. pressure is gauge pressure relative to it.
@@ -25,7 +26,7 @@ wp.set_module_options({"enable_backward": False})  # forward only: halves compil
 
 from .neighbors import Grid, grid_cell, grid_cell_id
 from .sph_kernel import (SphParams, divergence_pair, grad_w, inertial_coefficient, laplacian_coefficient,
-                         wall_pressure_offset)
+                         wall_mass_seen, wall_pressure_offset)
 
 
 @wp.func
@@ -96,6 +97,8 @@ def ppe_assemble(
     xi = x_all[i]
     vi = v_star[i]
     rho_i = density[i]
+    eps = porosity[i]
+    m_wall = wall_mass_seen(prm.wall_mass, eps)
     r2max = prm.radius * prm.radius
     kii = float(0.0)
     div = float(0.0)
@@ -118,15 +121,14 @@ def ppe_assemble(
                                 else:
                                     # walls carry the water's v*: no divergence share; the Neumann offset
                                     # of the mirrored pressure goes to b
-                                    cij = laplacian_coefficient(xij, prm.wall_mass, rho_i, rho_i, prm.h, prm.eta2)
+                                    cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
                                     off = wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid], vi,
-                                                               prm.gravity, prm.rho_f, dt, 0)
+                                                               prm.gravity, prm.rho_f, dt, 0, eps)
                                     # P_w = P_i + off, unclamped: above the water line that is negative,
                                     # the linear extension of the hydrostatic field, so a linear P
                                     # satisfies the truncated rows near the surface (a P_w = 0 there
                                     # acts as a second free surface and pulls P down)
                                     wall -= cij * off
-    eps = porosity[i]
     src = inertial_coefficient(eps) / eps * (prm.rho_f / dt * div
                                               + prm.relaxation * density_error(rho_i, eps * prm.rho_f) / (dt * dt))
     rhs[i] = -src + wall

@@ -1,6 +1,7 @@
 """ISPH corrector stage (device code): paper eq. 17 and the position update.
 
-    v^{n+1} = v* - eps dt / C_r (1/rho_i) <grad P^{n+1}>      (eq. 15, 17; grad P by eq. 13)
+    v^{n+1} = v* - eps dt / C_r (eps_i/rho_i) <grad P^{n+1}>  (eq. 15, 17; grad P by eq. 13; rho_i/eps_i
+                                                                ~ rho_f, the apparent density over eps)
     x^{n+1} = x^n + dt v^{n+1} / eps                           (particles move with v_f = v_bar / eps)
 
 Wall/dummy neighbours carry the mirrored pressure P_i + :func:`wall_pressure_offset` (the same offset
@@ -13,7 +14,7 @@ wp.set_module_options({"enable_backward": False})  # forward only: halves compil
 
 from .neighbors import Grid, grid_cell, grid_cell_id
 from .sph_kernel import (SphParams, corrected_gradient, correction_moment_pair, gradient_difference_pair,
-                         gradient_pair, grad_w, inertial_coefficient, wall_pressure_offset)
+                         gradient_pair, grad_w, inertial_coefficient, wall_mass_seen, wall_pressure_offset)
 
 
 @wp.kernel
@@ -43,11 +44,13 @@ def correct_and_move(
     vs = v_star[i]
     rho_i = density[i]
     p_i = pressure[i]
+    eps = porosity[i]
+    m_wall = wall_mass_seen(prm.wall_mass, eps)
     r2max = prm.radius * prm.radius
     gp = wp.vec3(0.0, 0.0, 0.0)
     raw = wp.vec3(0.0, 0.0, 0.0)
     bm = wp.mat33(0.0)
-    wall_vol = prm.wall_mass / prm.rho_f
+    wall_vol = m_wall / (eps * prm.rho_f)  # d^3: the wall lattice's volume per particle
     c = grid_cell(grid, xi)
     for dz in range(-1, 2):
         for dy in range(-1, 2):
@@ -66,20 +69,23 @@ def correct_and_move(
                                     gp += gradient_pair(p_i, pj, mass[j], rho_i, density[j], gw)
                                 else:
                                     pj = p_i + wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid], vs,
-                                                                    prm.gravity, prm.rho_f, dt, free_surface[i])
+                                                                    prm.gravity, prm.rho_f, dt, free_surface[i],
+                                                                    eps)
                                     vol_j = wall_vol
-                                    gp += gradient_pair(p_i, pj, prm.wall_mass, rho_i, rho_i, gw)
+                                    gp += gradient_pair(p_i, pj, m_wall, rho_i, rho_i, gw)
                                 raw += gradient_difference_pair(p_i, pj, vol_j, gw)
                                 bm += correction_moment_pair(xij, vol_j, gw)
-    eps = porosity[i]
-    rho_div = rho_i
+    # eq. 13's rho_i prefactor reads eps rho_f in a bed; eq. 17 has rho_f: divide by rho_i / eps (= rho_f
+    # at the bed's apparent density), else the pressure force is 1/eps too large there and the projection
+    # leaves div v_bar = (1 - 1/eps) div v_bar*
+    rho_div = rho_i / eps
     if prm.gradient_correction != 0:
         # consistent also where the free surface cuts the support (eq. 13 gives a surface particle about
         # half of rho g); eq. 17 then as written, with 1/rho_f
         gp = corrected_gradient(bm, raw, prm.correction_det_min)
         rho_div = prm.rho_f
-    # eq. 13 (correction off): 1/rho_i rather than eq. 17's 1/rho_f: with eq. 13's rho_i prefactor the pair
-    # forces are then m_i m_j (P_i/rho_i^2 + P_j/rho_j^2) grad W, equal and opposite
+    # eq. 13 (correction off): 1/(rho_i/eps) rather than eq. 17's 1/rho_f: with eq. 13's rho_i prefactor the
+    # pair forces in clear water are then m_i m_j (P_i/rho_i^2 + P_j/rho_j^2) grad W, equal and opposite
     vn = vs - gp * (eps * dt / (inertial_coefficient(eps) * rho_div))
     v[i] = vn
     x[i] = xi + vn * (dt / eps)

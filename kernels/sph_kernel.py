@@ -144,7 +144,8 @@ class SphParams:
     eta2: float  # m^2, eq. 14 guard 1e-4 (2.4 d / 2)^2
     rho_f: float  # kg/m^3, water density
     density_scale: float  # 1/(d^3 sum_lattice W): makes sum_j m_j W_ij = rho_f on the initial lattice
-    wall_mass: float  # kg, rho_f d^3 per wall/dummy particle
+    wall_mass: float  # kg, rho_f d^3 per wall/dummy particle in clear water; eps_i rho_f d^3 as seen by a
+    # particle i of porosity eps_i (:func:`wall_mass_seen`)
     nu_w: float  # m^2/s, kinematic viscosity of water
     smagorinsky: float  # C_s
     delta: float  # m, Smagorinsky filter width (= d)
@@ -157,8 +158,20 @@ class SphParams:
 
 
 @wp.func
+def wall_mass_seen(wall_mass: float, eps_i: float):
+    """Mass (kg) of a wall/dummy particle as seen by water particle i of porosity eps_i: eps_i rho_f d^3.
+
+    The wall particles extend the water seen by i across the wall (they complete its kernel support), so
+    they must carry i's apparent density eps_i rho_f (eq. 2), with volume d^3 on their lattice of spacing
+    d. With the clear-water mass rho_f d^3 a particle in a bed next to a wall sums a density above
+    eps rho_f (read as compression by the relaxation of eq. 19) and its wall Laplacian and pressure terms
+    are weighted by 1/eps too much."""
+    return wall_mass * eps_i
+
+
+@wp.func
 def wall_pressure_offset(xi: wp.vec3, xw: wp.vec3, nw: wp.vec3, vstar_i: wp.vec3, g: wp.vec3, rho_f: float,
-                         dt: float, separate: int):
+                         dt: float, separate: int, eps_i: float):
     """P_w - P_i (Pa) seen by fluid particle i at the wall/dummy particle w: the dummy-particle pressure
     mirror (Asai et al. 2012, hydrostatic extrapolation of Adami et al. 2012 eq. 27 with a resting wall).
 
@@ -172,10 +185,15 @@ def wall_pressure_offset(xi: wp.vec3, xw: wp.vec3, nw: wp.vec3, vstar_i: wp.vec3
     off the floor), and that mode grows by ~7 % per step whatever dt (measured in the hydrostatic tank).
     A free-surface particle (``separate = 1``, P = 0) is resisted only when approaching, so the water
     surface can leave a wall (no sticking) where the pressure has dropped to zero.
+
+    In a porous region (porosity ``eps_i`` of particle i) the corrector is v_bar = v* - eps dt/(C_r rho_f)
+    grad P (eq. 17), so the Neumann gradient that cancels v_bar*.n is C_r rho_f (v*.n)/(eps dt); at rest
+    v* = eps dt g / C_r (eq. 16) and the offset is again the hydrostatic rho_f g . dx through the bed
+    (without the factor C_r/eps the floor would carry only eps/C_r of the column's weight).
     """
     dx = xw - xi
     gt = g - nw * wp.dot(g, nw)
     vn = wp.dot(vstar_i, nw)
     if separate != 0:
         vn = wp.max(vn, 0.0)
-    return rho_f * (wp.dot(gt, dx) + vn / dt * wp.dot(nw, dx))
+    return rho_f * (wp.dot(gt, dx) + inertial_coefficient(eps_i) / eps_i * vn / dt * wp.dot(nw, dx))

@@ -10,7 +10,8 @@ Passes, in order (each reads only what the previous completed):
 3. ``predict_velocity``: paper eq. 16, v* = v + eps dt / C_r (g + nu_E lap v - gamma).
 
 Velocities are Darcy velocities v_bar = eps v_f (equal to the intrinsic ones in clear water, eps = 1).
-Wall/dummy particles are at rest (no-slip for viscosity) and carry the mass rho_f d^3.
+Wall/dummy particles are at rest (no-slip for viscosity) and carry the mass eps_i rho_f d^3 as seen by
+particle i (``wall_mass_seen``: i's apparent density on the wall lattice).
 """
 
 import warp as wp
@@ -19,7 +20,7 @@ wp.set_module_options({"enable_backward": False})  # forward only: halves compil
 
 from .neighbors import Grid, grid_cell, grid_cell_id
 from .sph_kernel import (SphParams, bspline_w, effective_viscosity, grad_w, inertial_coefficient,
-                         laplacian_coefficient, smagorinsky_viscosity)
+                         laplacian_coefficient, smagorinsky_viscosity, wall_mass_seen)
 
 
 @wp.kernel
@@ -66,6 +67,7 @@ def density_and_surface(
     xi = x_all[i]
     vi = v[i]
     r2max = prm.radius * prm.radius
+    m_wall = wall_mass_seen(prm.wall_mass, porosity[i])
     rho_sum = float(0.0)
     gv = wp.mat33(0.0)
     c = grid_cell(grid, xi)
@@ -79,7 +81,7 @@ def density_and_surface(
                         xij = xi - x_all[j]
                         r2 = wp.dot(xij, xij)
                         if r2 < r2max:
-                            mj = prm.wall_mass
+                            mj = m_wall
                             vj = wp.vec3(0.0, 0.0, 0.0)
                             if j < prm.n_fluid:
                                 mj = mass[j]
@@ -129,6 +131,8 @@ def predict_velocity(
         return
     xi = x_all[i]
     rho_i = density[i]
+    eps = porosity[i]
+    m_wall = wall_mass_seen(prm.wall_mass, eps)
     r2max = prm.radius * prm.radius
     lap = wp.vec3(0.0, 0.0, 0.0)
     c = grid_cell(grid, xi)
@@ -146,8 +150,7 @@ def predict_velocity(
                                     cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
                                     lap += (vi - v[j]) * cij
                                 else:
-                                    cij = laplacian_coefficient(xij, prm.wall_mass, rho_i, rho_i, prm.h, prm.eta2)
+                                    cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
                                     lap += vi * cij
-    eps = porosity[i]
     nu_e = effective_viscosity(prm.nu_w, nu_t[i], eps)
     v_star[i] = vi + (prm.gravity + lap * nu_e - resistance[i]) * (eps * dt / inertial_coefficient(eps))

@@ -143,3 +143,32 @@ def test_ground_collapse_ci_metrics(tmp_path):
     st = s["solver_stats"]["coupling"]
     assert st["momentum_imbalance_rel"] < 1e-5
     assert 0.0 < st["saturated_fraction"] < 1.0  # grains above the water table stay unsaturated
+
+
+def test_porous_hydrostatic_tank():
+    # a tank whose lower half is a fixed packed bed (cubic lattice, porosity 1 - pi/6) under clear water:
+    # the pressure is hydrostatic, rho_f g depth, through the bed and the water stays at rest. Wall
+    # particles seen from the bed carry eps rho_f (eq. 2) and the wall Neumann mirror the porous
+    # corrector's C_r / eps (eq. 17); without them the near-wall bed reads compressed and the floor
+    # carries only eps / C_r of the column.
+    L, Hb, H = 0.03, 0.015, 0.03
+    sim = make([{"phase": "soil", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, Hb], "fixed": True},
+                {"phase": "water", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, Hb], "porosity": 0.4764},
+                {"phase": "water", "shape": "box", "lo": [0, 0, Hb], "hi": [L, L, H]}], hi=(L, L, 0.04))
+    sim.advance(60)
+    x = sim.water.x.numpy().astype(np.float64)
+    p = sim.water.fields["pressure"].numpy().astype(np.float64)
+    v = sim.water.v.numpy().astype(np.float64)
+    top = x[:, 2].max()  # the free-surface particles, Dirichlet P = 0
+    bed = x[:, 2] < Hb  # every layer of the bed: walls and floor included
+    assert bed.sum() > 200
+    slope, icpt = np.polyfit(x[bed, 2], p[bed], 1)
+    assert slope == pytest.approx(-RHO_F * G, rel=0.05)
+    assert -icpt / slope == pytest.approx(top, abs=D)  # the bed's P(z) extrapolates to the water surface
+    np.testing.assert_allclose(p[bed], RHO_F * G * (top - x[bed, 2]), rtol=0.08)
+    u = math.sqrt(2.0 * G * H)
+    assert np.abs(v).max() < 0.03 * u
+    # no seepage beyond the start-up transient: the density relaxation (eq. 19) lifts the column by ~0.5 mm
+    # over these steps while the interface between the porous and the clear lattice settles (measured mean
+    # Darcy v_z in the bed 3 mm/s, 0.4 % of sqrt(2 g H))
+    assert abs(v[bed, 2].mean()) < 0.01 * u

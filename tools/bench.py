@@ -223,7 +223,7 @@ def bench_scene(device, scene: str, resolution: str, sim_time: float, name: str 
                 build_s=t_build, diverged=trip is not None, roofline_fraction=None)
 
 
-def bench_memory(device, kind: str, particles: int) -> dict:
+def bench_memory(device, kind: str, particles: int, contact_capacity: int | None = None) -> dict:
     """Allocate a ``kind`` scene (dem, isph or coupled) of about ``particles`` and run a few steps: the
     proof that it fits, with the device memory it took."""
     from warp_sphdem.config import from_dict
@@ -244,6 +244,8 @@ def bench_memory(device, kind: str, particles: int) -> dict:
             "modules": {"dem": kind != "isph", "sph": kind != "dem", "coupling": kind == "coupled",
                         "rolling_friction": kind != "isph", "cohesion": kind != "isph"},
             "time": {"end": 1.0, "output_interval": 1.0, "cuda_graph": False}, "regions": regions}
+    if contact_capacity:
+        data["soil"] = {"contact_capacity": int(contact_capacity)}
     sc = from_dict(Scene, data)
     free0 = wp.get_device(device).free_memory if wp.get_device(device).is_cuda else 0
     sim = Simulation(sc, str(device), log=lambda m: None)
@@ -256,6 +258,7 @@ def bench_memory(device, kind: str, particles: int) -> dict:
                device_bytes=sim.device_bytes(), bytes_per_particle=sim.device_bytes() / n,
                allocated_bytes_measured=free0 - free1, particle_steps_per_s=None, roofline_fraction=None)
     del sim
+    out["contact_capacity"] = sc.soil.contact_capacity
     return out
 
 
@@ -304,7 +307,7 @@ def main(argv=None):
         try:
             from bench_isph import bench_isph
 
-            results += bench_isph(str(device), [s for s in sizes if s <= (16_000_000 if gpu else 100_000)],
+            results += bench_isph(str(device), [s for s in sizes if s <= (4_000_000 if gpu else 10_000)],
                                   10 if gpu else 3)
         except ImportError as e:
             print(f"  isph benchmark unavailable: {e}")

@@ -6,7 +6,7 @@ the driving gradient rho g (h + L) / L, the share of Ergun's inertial term, and 
 fits the pressure of the water inside the bed (least squares P(z), interior of the bed) at each instant
 and gives Ergun's flux at that measured gradient, which isolates the drag closure from entry/exit effects.
 
-    python tools/permeameter_study.py [--resolution coarse] [--set KEY=VALUE ...] [--out DIR]
+    python tools/permeameter_study.py [--scene permeameter] [--resolution coarse] [--set KEY=VALUE ...] [--out DIR]
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import numpy as np
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="permeameter", help="built-in scene name or a .toml path")
     ap.add_argument("--resolution", default="coarse")
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--out", default=None)
@@ -33,7 +34,7 @@ def main(argv=None) -> int:
     from warp_sphdem.runner import RunOptions, run
 
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="permeameter-")) / "run"
-    res = run(RunOptions(scene="permeameter", resolution=a.resolution, device=a.device, out=str(out), quiet=True,
+    res = run(RunOptions(scene=a.scene, resolution=a.resolution, device=a.device, out=str(out), quiet=True,
                          overrides=list(a.overrides)))
     s = res.summary
     m = s["metrics"]

@@ -47,7 +47,7 @@ STUDIES = {
     "repose-dt": ("repose-cylinder", "ci", "repose",
                   [(f"N={n}", [f"time.dem_steps_per_contact={n}"]) for n in (10, 20, 40)], "N=20"),
     "settling-substeps": ("settling-sphere", "ci", "settling",
-                          [(f"sub={s}", [f"time.dem_substeps={s}"]) for s in (0, 2, 8, 32)], "sub=0"),
+                          [(f"sub={s}", [f"time.dem_substeps={s}"]) for s in (0, 24, 48, 96)], "sub=0"),
 }
 QUICK = {"bounce-dt", "dam-break-cfl", "dam-break-ppe-tol", "settling-substeps"}
 
@@ -132,6 +132,11 @@ def main(argv=None):
         results["studies"][study] = dict(scene=scene, error_kind=kind, rows=rows)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.studies and (out / "tradeoff.json").exists():
+        # a partial rerun updates its studies and keeps the others
+        old = json.loads((out / "tradeoff.json").read_text())
+        if old.get("device") == results["device"]:
+            results["studies"] = {**old.get("studies", {}), **results["studies"]}
     (out / "tradeoff.json").write_text(json.dumps(results, indent=2) + "\n")
     md = markdown(results)
     (out / "tradeoff.md").write_text(md)

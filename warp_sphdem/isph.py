@@ -43,6 +43,12 @@ support (density, no false free surface), are at rest for viscosity (no-slip) an
 pressure of :func:`~warp_sphdem.kernels.sph_kernel.wall_pressure_offset` (Neumann condition: no leak;
 for free-surface particles only approach is resisted, so the water surface can separate). The floor outlet
 (``domain.outlet``) has no wall particles, so water falls through and ``kernels/guard.py`` retires it.
+In a porous region a wall particle counts with the apparent density of the particle i that sees it (mass
+eps_i rho_f d^3 in the density sum, the PPE and the corrector: eq. 2), and the Neumann part of the mirror
+carries the porous corrector's C_r / eps (eq. 17), so a packed bed against a wall or on the floor is at
+hydrostatic pressure and rest (tests/test_coupling.py::test_porous_hydrostatic_tank). Before, the walls
+counted as clear water: a bed next to a wall read up to 2.4 eps rho_f (compression for eq. 19) and the
+coarse ground collapse diverged at t = 0.2 s from pressure spikes in a floor corner.
 
 CG on the CPU checks the residual every iteration on the host (CPU kernels are synchronous, so the
 read stalls nothing); on CUDA it runs with ``check_every = 0`` (device-side stopping through a conditional
