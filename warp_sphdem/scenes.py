@@ -23,7 +23,10 @@ class LoadedScene:
 
 
 def _scene_dir() -> Path:
-    return Path(str(resources.files("warp_sphdem.scene_files")))
+    try:
+        return Path(str(resources.files("warp_sphdem.scene_files")))
+    except ModuleNotFoundError:  # a source checkout imported without installing: scenes/ beside the package
+        return Path(__file__).resolve().parents[1] / "scenes"
 
 
 def builtin_scene_names() -> list[str]:
