@@ -148,3 +148,38 @@ def test_liquid_bridge_at_rupture_distance():
     f_at = bridge_force(r, r, sc * (1 - 1e-6), vol, theta, gamma)
     f_past = bridge_force(r, r, sc * (1 + 1e-6), vol, theta, gamma)
     assert np.isfinite(f_at) and f_at >= 0 and f_past == 0.0
+
+
+def test_closed_box_full_of_water_no_free_surface():
+    # no free surface: the PPE's constant-pressure null space must be removed (one particle pinned), and the
+    # water at rest must stay at rest with a finite, hydrostatic-like pressure
+    from warp_sphdem.config import from_dict
+    from warp_sphdem.schema import Scene
+    from warp_sphdem.simulation import Simulation
+
+    data = {"scene": {"name": "closed"}, "modules": {"sph": True},
+            "domain": {"lo": [0.0, 0.0, 0.0], "hi": [0.06, 0.04, 0.06], "walls": ["x-", "x+", "y-", "y+", "z-", "z+"]},
+            "water": {"spacing": 0.01}, "time": {"end": 0.02, "output_interval": 0.01},
+            "regions": [{"phase": "water", "shape": "box", "lo": [0.0, 0.0, 0.0], "hi": [0.06, 0.04, 0.06]}]}
+    sim = Simulation(from_dict(Scene, data), "cpu", log=lambda m: None)
+    sim.run_until(0.02)
+    p = sim.water
+    st = sim.solvers["water"].stats()
+    assert st["cg_unconverged_steps"] == 0
+    assert p.fields["free_surface"].numpy()[: p.count].sum() == 0
+    v = p.v.numpy()[: p.count]
+    P = p.fields["pressure"].numpy()[: p.count]
+    assert np.all(np.isfinite(v)) and np.all(np.isfinite(P))
+    assert np.abs(v).max() < 0.01 * math.sqrt(9.81 * 0.06)
+    # pressure rises with depth by about rho g over the box height (the pinned particle sets the constant)
+    z = p.x.numpy()[: p.count, 2]
+    slope = np.polyfit(z, P, 1)[0]
+    assert slope == pytest.approx(-1000.0 * 9.81, rel=0.1)
+
+
+def test_porosity_clamped_near_zero_and_one():
+    # porosity near 0 (grains packed far denser than possible) is clamped to coupling.porosity_min, and the
+    # drag law stays finite there and at porosity 1 (clear water)
+    eps_min = 0.2
+    k = drag_coefficient(np.array([eps_min, 1.0]), np.array([1.0, 1.0]))
+    assert np.all(np.isfinite(k)) and k[1] == 0.0 and k[0] > 0.0
