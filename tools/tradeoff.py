@@ -95,7 +95,16 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="only the fast studies (CI-sized)")
     ap.add_argument("--studies", default=None, help="comma-separated subset")
     ap.add_argument("--out", default=str(ROOT / "docs"))
+    ap.add_argument("--report-only", action="store_true", help="rewrite md, png and README from tradeoff.json")
     args = ap.parse_args(argv)
+    if args.report_only:
+        out = Path(args.out)
+        results = json.loads((out / "tradeoff.json").read_text())
+        md = markdown(results)
+        (out / "tradeoff.md").write_text(md)
+        plot(results, out / "tradeoff.png")
+        update_readme(md)
+        return 0
     import warp as wp
 
     wp.config.quiet = True
@@ -155,6 +164,7 @@ def markdown(results) -> str:
              "Error is against published data; **bold** rows are the recommended setting, * marks the Pareto "
              "front (no other setting is both faster and more accurate). float64: "
              f"{results['precision']['float64']}.", ""]
+    lines += presets_table()
     for study, st in results["studies"].items():
         lines += [f"**{study}** (`{st['scene']}`, {ERROR_NAMES[st['error_kind']]})", "",
                   "| setting | error | wall time [s] | particle-steps | device memory [MiB] |",
@@ -169,6 +179,28 @@ def markdown(results) -> str:
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+PRESET_OF_RESOLUTION = {8: "dam-break `ci`", 16: "dam-break `coarse`", 20: "dam-break default / `seed`"}
+
+
+def presets_table() -> list:
+    """What the resolution presets cost and what error they give, from tools/dam_break_convergence.py's
+    docs/dam_break.json (three resolutions of the same validation case)."""
+    path = ROOT / "docs" / "dam_break.json"
+    if not path.exists():
+        return []
+    runs = json.loads(path.read_text()).get("resolutions", [])
+    lines = ["**resolution presets** (`dam-break` against Martin & Moyce, from `docs/dam_break.json`, "
+             "`python tools/dam_break_convergence.py`)", "",
+             "| resolution | preset | particles | front RMS | front max | volume drift | CG iterations | wall time [s] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in runs:
+        a = int(r["a_over_d"])
+        lines.append(f"| a/d = {a} | {PRESET_OF_RESOLUTION.get(a, '-')} | {r['particles']} | {r['front_rms_error']:.3f} | "
+                     f"{r['front_max_error']:.3f} | {100 * r['volume_drift_rel']:.2f} % | {r['cg_iterations_mean']:.0f} | "
+                     f"{r.get('wall_time_s', float('nan')):.0f} |")
+    return lines + ["", "Recommended: `coarse` (a/d = 16) where the volume must hold within 1 %; `ci` for smoke tests.", ""]
 
 
 def plot(results, path):
