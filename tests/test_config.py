@@ -2,7 +2,6 @@
 and no output folder."""
 
 import textwrap
-from pathlib import Path
 
 import pytest
 

@@ -9,7 +9,6 @@ import math
 
 import numpy as np
 import pytest
-import warp as wp
 
 from warp_sphdem.config import from_dict
 from warp_sphdem.dem import ContactOverflow

@@ -1,6 +1,5 @@
 """ISPH water solver: kernel, PPE (CG against a direct solve, closed-box null space), hydrostatic tank."""
 
-import math
 
 import numpy as np
 import pytest

@@ -18,7 +18,6 @@ uncaptured (CPU, or a CUDA capture failure).
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 

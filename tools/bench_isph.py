@@ -11,10 +11,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 
-import numpy as np
 import warp as wp
 
 __all__ = ["bench_isph", "bench_warp_example_sph", "block_scene"]

@@ -6,7 +6,6 @@ Exit codes: 0 done, 1 internal error, 2 bad input (one-line message, nothing wri
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 __all__ = ["main", "EXIT_OK", "EXIT_INTERNAL", "EXIT_BAD_INPUT", "EXIT_DIVERGED"]

@@ -31,7 +31,6 @@ equal and opposite on both phases: stable, and exact wherever the drag is resolv
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import warp as wp

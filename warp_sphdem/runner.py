@@ -7,15 +7,12 @@ input leaves nothing behind (exit code 2). A run that diverges saves its last go
 
 from __future__ import annotations
 
-import math
-import os
 import shutil
 import sys
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import warp as wp
 
 from .config import SceneError, to_dict
@@ -101,8 +98,7 @@ def _say(opts: RunOptions, msg: str):
 
 def run(opts: RunOptions) -> RunResult:
     from .metrics import make_metrics
-    from .output import FrameWriter, write_json_atomic
-    from .simulation import Diverged, Simulation
+    from .simulation import Simulation
 
     device = resolve_device(opts.device)
     gpu = device.startswith("cuda")
@@ -140,7 +136,7 @@ def run(opts: RunOptions) -> RunResult:
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     try:
-        return _run_in(opts, sim, metrics, needs, out, resume_dir, loaded, device)
+        return _run_in(opts, sim, metrics, needs, out, resume_dir, device)
     except KeyboardInterrupt:
         raise
     except BaseException:
@@ -163,7 +159,7 @@ def _replay_metrics(sim, metrics, path):
         sim.time, sim.step_count = t, step
 
 
-def _run_in(opts, sim, metrics, needs, out, resume_dir, loaded, device):
+def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
     from .checkpoint import Snapshot, prune_frames, restore_checkpoint, save_checkpoint
     from .output import FrameWriter, write_json_atomic
     from .simulation import Diverged
