@@ -209,3 +209,28 @@ def test_pore_water_at_rest_in_a_bed_with_wall_gaps():
     u = math.sqrt(2.0 * G * Hb)
     assert (np.linalg.norm(v, axis=1) / eps).max() < 0.1 * u  # intrinsic speed
     np.testing.assert_allclose(p[inside], RHO_F * G * (top - x[inside, 2]), atol=0.1 * RHO_F * G * top)
+
+
+def test_dry_presettle_then_flood_stays_at_rest():
+    # soil.settle_time: a loose fill (hcp at 1.11 d, sizes +-10 %) is deposited dry on the closed floor,
+    # brought to rest, and only then given its pore water (at rest density in the settled bed). Measured on
+    # this box: with settle_time = 0 the flooded loose fill compacts under water in the first steps and
+    # squeezes its pore water (8.5 kPa at 0.02 s, water at 53 m/s by 0.04 s: the seed's failure, issue 6);
+    # with 0.15 s of pre-settle the water stays at rest at hydrostatic pressure (max 91 Pa for 118 Pa of
+    # column: the floor layer's kernel sum is cut), grains below 0.03 m/s.
+    L, Hw = 0.03, 0.012
+    sim = make([{"phase": "soil", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, 0.03], "packing": "hcp",
+                 "spacing": 1.11 * D},
+                {"phase": "water", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, Hw], "porosity": 0.45}],
+               hi=(L, L, 0.04), soil={"diameter": D, "diameter_spread": 0.1, "settle_time": 0.15},
+               time={"end": 1.0, "output_interval": 0.01, "dem_steps_per_contact": 10.0, "max_velocity": 0.3})
+    assert sim.time == 0.0 and sim.step_count == 0
+    assert np.abs(sim.soil.v.numpy()).max() == 0.0  # brought to rest
+    assert sim.soil.x.numpy()[:, 2].max() < 0.03 - 0.5 * D  # the lattice top (~26 mm) has settled
+    sim.advance(20)
+    vw = np.linalg.norm(sim.water.v.numpy(), axis=1) / sim.water.fields["porosity"].numpy()
+    vs = np.linalg.norm(sim.soil.v.numpy(), axis=1)
+    p = sim.water.fields["pressure"].numpy()
+    assert vw.max() < 0.15 * math.sqrt(2.0 * G * Hw)  # 0.07 m/s
+    assert vs.max() < 0.05
+    assert p.max() < 1.2 * RHO_F * G * Hw and p.min() > -0.2 * RHO_F * G * Hw

@@ -321,11 +321,14 @@ def main(argv=None):
     if "coupled" in only:
         try:
             res = "seed" if gpu else "ci"
-            results.append(bench_scene(device, "ground-collapse", res, 0.2 if gpu else 0.01,
-                                       name=f"coupled-ground-collapse-{res}"))
-            r = results[-1]
-            print(f"  ground-collapse {res}: {r['sim_seconds_per_wall_second']:.3f} sim s / wall s, "
-                  f"stages {r['stage_share']}", flush=True)
+            # the preset (10 DEM steps per contact time) and the default 20, same run
+            for tag, ov in (("", ()), ("-N20", ("time.dem_steps_per_contact=20",))):
+                results.append(bench_scene(device, "ground-collapse", res, 0.2 if gpu else 0.01,
+                                           name=f"coupled-ground-collapse-{res}{tag}", overrides=ov))
+                r = results[-1]
+                print(f"  {r['name']}: {r['sim_seconds_per_wall_second']:.3f} sim s / wall s "
+                      f"({1.0 / r['sim_seconds_per_wall_second']:.1f} wall s per sim s), "
+                      f"stages {r['stage_share']}", flush=True)
         except Exception as e:
             print(f"  coupled benchmark failed: {e}")
     if "memory" in only:

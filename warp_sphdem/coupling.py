@@ -244,7 +244,10 @@ class CouplingSolver:
         }
 
     def state_arrays(self) -> dict:
-        return {}  # every coupling quantity is recomputed from the phases' state at the start of a step
+        # every coupling quantity is recomputed from the phases' state at the start of a step; the pore
+        # water masses were fitted at set-up to the (possibly pre-settled) bed, so they travel with a
+        # checkpoint rather than being refitted to a bed that has since moved
+        return {"water_mass": self.pw.mass}
 
     def device_bytes(self) -> int:
         return int(self.soil_grid.bytes + self.water_grid.bytes)

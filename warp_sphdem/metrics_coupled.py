@@ -31,7 +31,8 @@
   below its column's surface by more than one cell (a roofed hollow, not the open funnel or the air above);
   the cavity is the 4-connected void region reached from the void cells just above the opening; its width
   is the largest horizontal extent of that region in one row (0 while there is none). ``cavity_height_m``
-  the height of the row where it is widest; ``water_table_m`` [[time_s, m], ...] the 95th-percentile water
+  the height of the row where it is widest, ``cavity_roof_m`` the top of its highest row (the hollow's
+  ceiling above the floor), ``cavity_area_m2`` its area in the x-z plane; ``water_table_m`` [[time_s, m], ...] the 95th-percentile water
   height away from the outlet.
 """
 
@@ -223,6 +224,15 @@ class Permeameter:
 def cavity_width(x: np.ndarray, r: np.ndarray, lo, hi, cell: float, ref_count: float, outlet_lo: float,
                  outlet_hi: float) -> tuple[float, float]:
     """Width (m) and height (m) of the roofed void above the outlet; see the module docstring."""
+    s = cavity_shape(x, r, lo, hi, cell, ref_count, outlet_lo, outlet_hi)
+    return s["width"], s["height"]
+
+
+def cavity_shape(x: np.ndarray, r: np.ndarray, lo, hi, cell: float, ref_count: float, outlet_lo: float,
+                 outlet_hi: float) -> dict:
+    """The roofed void above the outlet: ``width`` (m, widest row), ``height`` (m, z of that row),
+    ``roof`` (m, top of the highest void row: the hollow's ceiling above the floor) and ``area`` (m^2, of the
+    void region in the x-z plane); see the module docstring."""
     nx = max(1, int(math.ceil((hi[0] - lo[0]) / cell)))
     nz = max(1, int(math.ceil((hi[2] - lo[2]) / cell)))
     ix = np.clip(((x[:, 0] - lo[0]) / cell).astype(int), 0, nx - 1)
@@ -249,14 +259,15 @@ def cavity_width(x: np.ndarray, r: np.ndarray, lo, hi, cell: float, ref_count: f
             if 0 <= a < nx and 0 <= b < nz and void[a, b] and not seen[a, b]:
                 seen[a, b] = True
                 q.append((a, b))
-    best, zbest = 0.0, 0.0
+    best, zbest, roof = 0.0, 0.0, 0.0
     for k in range(nz):
         cols = np.nonzero(seen[:, k])[0]
         if len(cols):
             w = (cols.max() - cols.min() + 1) * cell
+            roof = float(zc[k] + 0.5 * cell - lo[2])
             if w > best:
                 best, zbest = w, float(zc[k])
-    return float(best), float(zbest)
+    return {"width": float(best), "height": float(zbest), "roof": roof, "area": float(seen.sum()) * cell * cell}
 
 
 @register("ground_collapse")
@@ -286,7 +297,8 @@ class GroundCollapse:
         self.ref_count = float(full[full > 0].mean()) if (full > 0).any() else 1.0
         self.surface0 = self._surface(x, r)
         self.curves = {k: [] for k in ("discharged_soil_kg", "discharged_water_kg", "cavity_width_m",
-                                       "cavity_height_m", "surface_settlement_m", "water_table_m")}
+                                       "cavity_height_m", "cavity_roof_m", "cavity_area_m2", "surface_settlement_m",
+                                       "water_table_m")}
 
     def _surface(self, x, r):
         c = self.cell
@@ -314,10 +326,12 @@ class GroundCollapse:
             far = np.abs(xw[:, 0] - 0.5 * (self.o_lo + self.o_hi)) > 0.25 * (self.hi[0] - self.lo[0])
             wt = float(np.percentile(xw[far, 2], 95)) if far.any() else 0.0
             self.curves["water_table_m"].append([t, wt])
-        w, zw = cavity_width(x, r, self.lo, self.hi, self.cell, self.ref_count, self.o_lo, self.o_hi) if len(x) \
-            else (0.0, 0.0)
-        self.curves["cavity_width_m"].append([t, w])
-        self.curves["cavity_height_m"].append([t, zw])
+        cs = cavity_shape(x, r, self.lo, self.hi, self.cell, self.ref_count, self.o_lo, self.o_hi) if len(x) \
+            else {"width": 0.0, "height": 0.0, "roof": 0.0, "area": 0.0}
+        self.curves["cavity_width_m"].append([t, cs["width"]])
+        self.curves["cavity_height_m"].append([t, cs["height"]])
+        self.curves["cavity_roof_m"].append([t, cs["roof"]])
+        self.curves["cavity_area_m2"].append([t, cs["area"]])
         self.curves["surface_settlement_m"].append([t, self.surface0 - self._surface(x, r) if len(x) else 0.0])
 
     def result(self, sim):

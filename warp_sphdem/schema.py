@@ -127,6 +127,10 @@ class Soil:
                                                  "r_i + r_j + skin plus bridged pairs (history kept per entry)")
     neighbor_skin: float = F(0.15, lo=0.01, hi=1.0, doc="Verlet-list skin as a fraction of d: the list is rebuilt "
                                                        "when a particle has moved half of it")
+    settle_time: float = F(0.0, lo=0.0, hi=100.0, unit="s",
+                           doc="dry pre-settle: before t = 0 the soil alone falls onto a closed floor for this "
+                               "long and is brought to rest; the water is then placed in the pores of the "
+                               "settled bed (deposit, then flood, as a laboratory box is prepared)")
 
 
 @dataclass

@@ -134,6 +134,8 @@ class Simulation:
                 from .dem import DemSolver
 
                 solvers["soil"] = DemSolver(self, self.soil)
+                if self.scene.soil.settle_time > 0.0:
+                    self._settle(solvers["soil"], self.scene.soil.settle_time)
             else:
                 from .ballistic import BallisticSolver
 
@@ -147,6 +149,36 @@ class Simulation:
 
             solvers["coupling"] = CouplingSolver(self, solvers.get("soil"), solvers.get("water"))
         return solvers
+
+    def _settle(self, dem, duration: float):
+        """Dry pre-settle (``soil.settle_time``): the DEM alone, outlet closed, for ``duration`` s at its own
+        step, then every grain brought to rest (velocity and spin zeroed; contact springs and bridges kept,
+        so the bed stays in the equilibrium it reached). Runs before the water solver and the coupling are
+        built, so the pore water is laid into the settled bed at rest density
+        (:meth:`warp_sphdem.coupling.CouplingSolver._initial_pore_water`) instead of being squeezed out by
+        the compaction of the fill in the first steps of the coupled run. Not part of the simulated time."""
+        p = dem.p
+        if p.count == 0:
+            return
+        dt = dem.dt_suggested()
+        n = max(1, math.ceil(duration / dt - 1e-9))
+        was_open = self.outlet_open.numpy().copy()
+        self.outlet_open.zero_()
+        t0 = _time.perf_counter()
+        for _ in range(n):
+            dem.step(duration / n)
+        dem.check()
+        v = p.v.numpy()[: p.count]
+        if not np.all(np.isfinite(v)) or not np.all(np.isfinite(p.x.numpy()[: p.count])):
+            raise Diverged(f"soil.settle_time: the dry pre-settle of {duration:g} s diverged (non-finite state); "
+                           f"allowed: a fill without overlapping grains, or settle_time = 0")
+        vmax = float(np.linalg.norm(v, axis=1).max())
+        p.v.zero_()
+        dem.omega.zero_()
+        dem.time.zero_()
+        self.outlet_open.assign(was_open)
+        self.log(f"settled the soil for {duration:g} s ({n} DEM steps, {_time.perf_counter() - t0:.1f} s wall; "
+                 f"max speed {vmax:.3g} m/s before rest)")
 
     def _choose_dt(self):
         """Outer step and DEM sub-steps. A requested dt above a solver's stable limit is reduced with a
