@@ -84,8 +84,13 @@ def retire_and_check(
     # retire: through the floor opening (centre below the floor plane: the floor is a plane of no
     # thickness, so a particle kept below it could drift under the floor beside the opening, where
     # nothing holds it), or fully past an open face
+    # the footprint is widened by the margin: a grain leaving at the edge of the opening, its centre just
+    # below the floor plane, has no floor contact (it is leaving) and can be pushed sideways under the
+    # floor by the grains falling after it; with the bare footprint it was then never retired, fell, and
+    # tripped the outside guard (the seed coupled run at 0.68 s, issue 6). The floor is a plane: a grain
+    # cannot reach below it anywhere but through the opening.
     gone = False
-    if (xi[2] < b.lo[2] and in_outlet(b, xi, r)) or (xi[2] < b.lo[2] - r and face_open(b, 4)):
+    if (xi[2] < b.lo[2] and in_outlet(b, xi, r + b.margin)) or (xi[2] < b.lo[2] - r and face_open(b, 4)):
         gone = True
     for a in range(3):
         if xi[a] < b.lo[a] - r and face_open(b, 2 * a):
@@ -106,7 +111,7 @@ def retire_and_check(
             outside = True
         if xi[a] > b.hi[a] + m and not face_open(b, 2 * a + 1):
             outside = True
-    if xi[2] < b.lo[2] - m and in_outlet(b, xi, r):
+    if xi[2] < b.lo[2] - m and in_outlet(b, xi, r + m):
         outside = False
     if outside:
         wp.atomic_max(status, 0, GUARD_OUTSIDE)

@@ -44,3 +44,23 @@ def test_water_leaves_at_once_without_open_time():
     n0 = _active(sim)
     sim.run_until(0.05)
     assert _active(sim) < n0
+
+
+def test_grain_pushed_under_the_floor_edge_is_retired():
+    # a grain leaving at the edge of the opening, its centre just below the floor plane and moving away
+    # from the opening (pushed sideways by the grains after it): it has no floor contact and must be retired
+    # as discharged, not fall under the floor and trip the outside guard (the seed run at 0.68 s, issue 6)
+    d = 0.003
+    data = {
+        "scene": {"name": "edge"},
+        "modules": {"dem": True},
+        "domain": {"lo": [0.0, 0.0, 0.0], "hi": [0.06, 0.03, 0.06], "walls": ["x-", "x+", "y-", "y+", "z-"],
+                   "outlet": {"shape": "rect", "center": [0.03, 0.015], "size": [0.01, 0.03]}},
+        "soil": {"diameter": d},
+        "time": {"end": 0.1, "output_interval": 0.01},
+        "regions": [{"phase": "soil", "shape": "points", "points": [[0.035 + 0.6 * d, 0.015, -0.05 * d]],
+                     "velocity": [0.2, 0.0, 0.0]}],
+    }
+    sim = Simulation(from_dict(Scene, data, src="test"), "cpu", log=lambda m: None)
+    sim.run_until(0.06)  # guard checked: raises Diverged if the grain is found under the floor
+    assert int(sim.soil.active.numpy()[0]) == 0

@@ -314,7 +314,13 @@ class Simulation:
         what = what.format(limit=self.speed_limit)
         p = self.phases.get(trip.phase)
         pid = int(p.ids.numpy()[trip.particle]) if p is not None and trip.particle < p.count else trip.particle
-        return (f"diverged at step {trip.step} (t = {trip.time:.6g} s): {trip.phase} particle {pid} has {what}; "
+        where = ""
+        if p is not None and trip.particle < p.count:
+            xv = p.x.numpy()[trip.particle]
+            vv = p.v.numpy()[trip.particle]
+            where = (f" at x = ({xv[0]:.4g}, {xv[1]:.4g}, {xv[2]:.4g}) m, "
+                     f"v = ({vv[0]:.3g}, {vv[1]:.3g}, {vv[2]:.3g}) m/s")
+        return (f"diverged at step {trip.step} (t = {trip.time:.6g} s): {trip.phase} particle {pid}{where} has {what}; "
                 f"likely cause: {cause} (dt = {self.dt:.4g} s, {self.substeps} DEM sub-steps)")
 
     # ---- reporting ----------------------------------------------------------------------------------
