@@ -282,3 +282,34 @@ def test_hcp_lattice_does_not_overlap():
     assert touching.max() == 12
     inner = np.all((x > 0.009) & (x < 0.027), axis=1)
     assert np.all(touching[inner] == 12)
+
+
+def test_overflow_mid_run_stops_like_a_divergence(tmp_path):
+    # six grains 1.2 d from a centre grain (no list candidates at set-up) move in on it at 0.05 m/s; once
+    # they touch it has 6 partners against soil.contact_capacity = 4. The run is not bad input (the set-up
+    # passed): it stops with exit code 3, its summary, last good state and a message naming the key, as a
+    # diverged run does, instead of exit 2 and the run folder deleted
+    from warp_sphdem.cli import main
+    from warp_sphdem.tomlw import dumps
+
+    c = np.array([0.025, 0.025, 0.025])
+    regions = [{"phase": "soil", "shape": "points", "points": [c.tolist()]}]
+    for a in range(3):
+        for sgn in (-1.0, 1.0):
+            e = np.zeros(3)
+            e[a] = sgn
+            regions.append({"phase": "soil", "shape": "points", "points": [(c + 1.2 * D * e).tolist()],
+                            "velocity": (-0.05 * e).tolist()})
+    scene = {"scene": {"name": "overflow"}, "modules": {"dem": True, "gravity": False},
+             "domain": {"lo": [0, 0, 0], "hi": [0.05, 0.05, 0.05], "walls": []},
+             "soil": {"diameter": D, "contact_capacity": 4},
+             "time": {"end": 0.2, "output_interval": 0.01, "guard_interval": 20},
+             "regions": regions}
+    path = tmp_path / "overflow.toml"
+    path.write_text(dumps(scene))
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--device", "cpu", "--quiet", "--out", str(out)]) == 3
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "overflow" and "soil.contact_capacity" in s["message"]
+    assert 0.0 < s["sim_time"] < 0.2
+    assert (out / "last_good.h5").exists()

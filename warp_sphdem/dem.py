@@ -314,7 +314,7 @@ class DemSolver:
         return self.count[0].numpy()[self.rank.numpy()[: self.p.count]]
 
     def stats(self) -> dict:
-        self.check()
+        # no check() here: the summary of a run stopped by an overflow reads these statistics too
         p = self.p
         if p.count == 0:
             return {}
@@ -325,6 +325,7 @@ class DemSolver:
             "contacts_mean": float(cnt[live].mean()) if live.any() else 0.0,
             "contacts_max": int(cnt.max()),
             "contact_capacity": self.capacity,
+            "list_overflow": bool(self.overflow.numpy()[0]),
             "neighbor_list_max": int(self.list_lengths().max()),
             "retired": int((~live).sum()),
             "omega_max": float(np.linalg.norm(w[live], axis=1).max()) if live.any() else 0.0,

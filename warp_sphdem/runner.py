@@ -162,6 +162,7 @@ def _replay_metrics(sim, metrics, path):
 def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
     from .checkpoint import Snapshot, prune_frames, restore_checkpoint, save_checkpoint
     from .output import FrameWriter, write_json_atomic
+    from .dem import ContactOverflow
     from .simulation import Diverged
 
     scene = sim.scene
@@ -217,8 +218,10 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
             on_frame(sim)
         if ck_every or resume_dir is not None:
             save_checkpoint(sim, out / "checkpoint.h5")
-    except Diverged as e:
-        status = "diverged"
+    except (Diverged, ContactOverflow) as e:
+        # a list overflow found mid-run is not bad input (the set-up passed): the run stops as a diverged
+        # one does, with its last good state and summary, and the message names the key to raise
+        status = "diverged" if isinstance(e, Diverged) else "overflow"
         exit_code = 3
         message = str(e)
         snap.save(out / "last_good.h5")
