@@ -7,7 +7,7 @@ written to a small device array that the host reads only every few steps, so the
 of host synchronisation.
 
 Status layout (int32): [0] worst code seen (0 ok, 1 non-finite, 2 too fast, 3 outside), [1 + code] the
-lowest particle index with that code.
+lowest particle index with that code, numbered across the phases (soil first, then water).
 """
 
 import warp as wp
@@ -69,7 +69,10 @@ def retire_and_check(
     step: wp.array(dtype=wp.int32),
     speed_limit: float,
     status: wp.array(dtype=wp.int32),
+    index_offset: int,
 ):
+    """``index_offset``: added to the particle index written to ``status``, so that one status array tells
+    the phases apart (the simulation passes the count of the phases before this one)."""
     i = wp.tid()
     if active[i] == 0:
         return
@@ -79,7 +82,7 @@ def retire_and_check(
     s = xi[0] + xi[1] + xi[2] + vi[0] + vi[1] + vi[2]
     if not wp.isfinite(s):
         wp.atomic_max(status, 0, GUARD_NONFINITE)
-        wp.atomic_min(status, 1 + GUARD_NONFINITE, i)
+        wp.atomic_min(status, 1 + GUARD_NONFINITE, index_offset + i)
         return
     # retire: through the floor opening (centre below the floor plane: the floor is a plane of no
     # thickness, so a particle kept below it could drift under the floor beside the opening, where
@@ -103,7 +106,7 @@ def retire_and_check(
         return
     if wp.length(vi) > speed_limit:
         wp.atomic_max(status, 0, GUARD_SPEED)
-        wp.atomic_min(status, 1 + GUARD_SPEED, i)
+        wp.atomic_min(status, 1 + GUARD_SPEED, index_offset + i)
     m = b.margin
     outside = False
     for a in range(3):
@@ -115,7 +118,7 @@ def retire_and_check(
         outside = False
     if outside:
         wp.atomic_max(status, 0, GUARD_OUTSIDE)
-        wp.atomic_min(status, 1 + GUARD_OUTSIDE, i)
+        wp.atomic_min(status, 1 + GUARD_OUTSIDE, index_offset + i)
 
 
 @wp.kernel

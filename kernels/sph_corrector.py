@@ -13,9 +13,30 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})  # forward only: halves compile time
 
+from .guard import Boundary, face_open, in_outlet
 from .neighbors import Grid, grid_cell, grid_cell_id
 from .sph_kernel import (SphParams, corrected_gradient, correction_moment_pair, gradient_difference_pair,
                          gradient_pair, grad_w, inertial_coefficient, wall_mass_seen, wall_pressure_offset)
+
+
+@wp.func
+def keep_inside(b: Boundary, x: wp.vec3, v: wp.vec3, gap: float):
+    """No-penetration safeguard: a water particle that would cross a solid wall plane is put back ``gap``
+    inside it and loses its velocity into the wall (the floor over an open outlet excepted). The wall
+    particles' pressure holds the water off the walls; where the pore water's pressure field fails to
+    (the sparse, corner-cut supports of a porous bed against two walls and the floor), water particles
+    walked out of the box, tripped the outside guard and left no water to hold the grains."""
+    y = x
+    u = v
+    for a in range(3):
+        if not face_open(b, 2 * a) and y[a] < b.lo[a] + gap:
+            if not (a == 2 and in_outlet(b, y, 0.0)):
+                y[a] = b.lo[a] + gap
+                u[a] = wp.max(u[a], 0.0)
+        if not face_open(b, 2 * a + 1) and y[a] > b.hi[a] - gap:
+            y[a] = b.hi[a] - gap
+            u[a] = wp.min(u[a], 0.0)
+    return y, u
 
 
 @wp.kernel
@@ -34,6 +55,8 @@ def correct_and_move(
     wall_mode: wp.array(dtype=wp.int32),
     wall_p: wp.array(dtype=float),
     dt: float,
+    bnd: Boundary,
+    wall_gap: float,
     v: wp.array(dtype=wp.vec3),
     x: wp.array(dtype=wp.vec3),
 ):
@@ -94,5 +117,8 @@ def correct_and_move(
     # eq. 13 (correction off): 1/(rho_i/eps) rather than eq. 17's 1/rho_f: with eq. 13's rho_i prefactor the
     # pair forces in clear water are then m_i m_j (P_i/rho_i^2 + P_j/rho_j^2) grad W, equal and opposite
     vn = vs - gp * (eps * dt / (inertial_coefficient(eps) * rho_div))
+    xn = xi + vn * (dt / eps)
+    if wall_gap > 0.0:
+        xn, vn = keep_inside(bnd, xn, vn, wall_gap)
     v[i] = vn
-    x[i] = xi + vn * (dt / eps)
+    x[i] = xn

@@ -234,3 +234,36 @@ def test_dry_presettle_then_flood_stays_at_rest():
     assert vw.max() < 0.15 * math.sqrt(2.0 * G * Hw)  # 0.07 m/s
     assert vs.max() < 0.05
     assert p.max() < 1.2 * RHO_F * G * Hw and p.min() > -0.2 * RHO_F * G * Hw
+
+
+def test_pore_water_of_a_static_settled_bed_stays_quiet():
+    # a settled 3 mm bed (dry pre-settle, grains then fixed) holding 4 cm of water, closed floor, in a 2 cm
+    # column (walls and corners dominate): nothing should move. Measured over 2 x 50 steps: eq. 13 (the
+    # ground-collapse setting) with the corrector's wall safeguard: rms 11 -> 7 mm/s, decaying; the
+    # Bonet-Lok corrected gradient: 38 -> 40 mm/s and growing (48 mm/s at 200 steps); without the
+    # safeguard water particles walked out of the box through the floor at the corners with either (the
+    # 'outside' trips of the seed run)
+    w = 0.02
+    sim = make([{"phase": "soil", "shape": "box", "lo": [0, 0, 0], "hi": [w, w, 0.06], "packing": "hcp",
+                 "spacing": 1.11 * D},
+                {"phase": "water", "shape": "box", "lo": [0, 0, 0], "hi": [w, w, 0.04], "porosity": 0.45}],
+               hi=(w, w, 0.08), soil={"diameter": D, "diameter_spread": 0.1, "settle_time": 0.3},
+               water={"spacing": D, "gradient_correction": False},
+               time={"end": 1.0, "output_interval": 0.01, "dem_steps_per_contact": 10.0, "max_velocity": 0.3})
+    sim.soil.fixed.assign(np.ones(sim.soil.fixed.shape[0], np.int32))
+
+    def rms():
+        v = np.linalg.norm(sim.water.v.numpy(), axis=1)
+        return float(np.sqrt((v ** 2).mean()))
+
+    z0 = sim.water.x.numpy()[:, 2].max()
+    sim.advance(50)
+    r1 = rms()
+    sim.advance(50)
+    r2 = rms()
+    x = sim.water.x.numpy()
+    u = math.sqrt(2.0 * G * 0.04)
+    assert r2 < 0.03 * u  # 27 mm/s
+    assert r2 < 1.1 * r1  # not growing
+    assert x[:, 2].max() < z0 + 0.5 * D  # the water table does not climb
+    assert x.min() >= 0.0 and x[:, :2].max() <= w  # none has left the box

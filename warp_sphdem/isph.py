@@ -224,11 +224,14 @@ class IsphSolver:
         prm.delta = d
         prm.turbulence = 1 if sc.modules.turbulence else 0
         prm.fs_threshold = float(w.free_surface_threshold)
+        prm.fs_divergence = float(w.free_surface_divergence) if w.free_surface_test == "divergence" else 0.0
         prm.relaxation = float(w.relaxation)
         prm.gradient_correction = 1 if w.gradient_correction else 0
         prm.correction_det_min = CORRECTION_DET_MIN
         prm.gravity = sim.gravity
         self.prm = prm
+        # the corrector's no-penetration safeguard (kernels.sph_corrector.keep_inside), m
+        self.wall_gap = 0.1 * float(w.spacing)
 
         m = max(n, 1)
         self.v_star = wp.zeros(m, dtype=wp.vec3, device=dev)
@@ -405,8 +408,8 @@ class IsphSolver:
         p, f, g = self.p, self.p.fields, self.grid.view
         self._launch(corr.correct_and_move, [g, self.prm, self.x_all, self.wall_normal, p.active, p.mass,
                                              f["porosity"], f["density"], f["pressure"], f["free_surface"], self.v_star,
-                                             self.wall_mode, self.wall_p, float(dt),
-                                             p.v, p.x])
+                                             self.wall_mode, self.wall_p, float(dt), self.sim.boundary,
+                                             self.wall_gap, p.v, p.x])
 
     def _matvec(self, x, y, z, alpha, beta):
         if self.ppe_mode == "ell":

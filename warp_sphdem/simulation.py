@@ -249,12 +249,14 @@ class Simulation:
         wp.launch(gk.advance_counter, dim=1,
                   inputs=[self.step_dev, float(dt), float(self.scene.domain.outlet.open_time), self.outlet_open],
                   device=self.device)
+        offset = 0
         for p in self.phases.values():
             if p.count:
                 wp.launch(gk.retire_and_check, dim=p.count,
                           inputs=[self.boundary, p.x, p.v, p.radius, p.active, p.fields["retired_step"],
-                                  self.step_dev, float(self.speed_limit), self.status],
+                                  self.step_dev, float(self.speed_limit), self.status, offset],
                           device=self.device)
+            offset += p.count
 
     def advance(self, k: int):
         """``k`` steps. On CUDA, runs of an even number of steps are captured once as a CUDA graph and
@@ -300,13 +302,13 @@ class Simulation:
             return None
         code = int(s[0])
         idx = int(s[1 + code])
-        phase = "soil"
+        # the guard numbers particles across the phases in order (soil, then water)
+        phase = next(iter(self.phases), "soil")
         for name, p in self.phases.items():
             if idx < p.count:
-                xv = np.concatenate([p.x.numpy()[idx], p.v.numpy()[idx]])
-                if code != gk.GUARD_NONFINITE or not np.all(np.isfinite(xv)):
-                    phase = name
-                    break
+                phase = name
+                break
+            idx -= p.count
         return GuardTrip(phase=phase, code=code, particle=idx, step=self.step_count, time=self.time)
 
     def describe_trip(self, trip: GuardTrip) -> str:
