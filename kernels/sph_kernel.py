@@ -151,7 +151,6 @@ class SphParams:
     delta: float  # m, Smagorinsky filter width (= d)
     turbulence: int  # 1: add nu_T to nu_E (eq. 4)
     fs_threshold: float  # number-density ratio below which a particle is free surface
-    fs_divergence: float  # > 0: free surface where div r < this instead (Lee et al. 2008); 0: the ratio test
     relaxation: float  # alpha of eq. 19
     gradient_correction: int  # 1: grad P by corrected_gradient, 0: plain eq. 13
     correction_det_min: float  # det B_i below which the correction is skipped

@@ -6,10 +6,7 @@ Passes, in order (each reads only what the previous completed):
    wall/dummy particles (indices ``>= n_fluid``), so one neighbour grid serves both.
 2. ``density_and_surface``: SPH particle density rho_i (eq. 11 with phi = rho), the number-density ratio
    rho_i / (eps_i rho_f) and the free-surface flag (ratio < threshold: Koshizuka & Oka 1996, Nucl. Sci.
-   Eng. 123; Asai et al. 2012, J. Appl. Math. 2012:139583; or, with ``water.free_surface_test =
-   "divergence"``, the divergence of position div r = -sum_j V_j r_ij . grad W_ij < threshold, 3 inside
-   a full support: Lee et al. 2008, J. Comput. Phys. 227, with V_j the bulk volume m_j / (eps_j rho_f),
-   which does not depend on how the pore water's mass is spread), and the Smagorinsky eddy viscosity.
+   Eng. 123; Asai et al. 2012, J. Appl. Math. 2012:139583), and the Smagorinsky eddy viscosity.
 3. ``predict_velocity``: paper eq. 16, v* = v + eps dt / C_r (g + nu_E lap v - gamma).
 
 Velocities are Darcy velocities v_bar = eps v_f (equal to the intrinsic ones in clear water, eps = 1).
@@ -72,7 +69,6 @@ def density_and_surface(
     r2max = prm.radius * prm.radius
     m_wall = wall_mass_seen(prm.wall_mass, porosity[i])
     rho_sum = float(0.0)
-    div_r = float(0.0)
     gv = wp.mat33(0.0)
     c = grid_cell(grid, xi)
     for dz in range(-1, 2):
@@ -91,12 +87,6 @@ def density_and_surface(
                                 mj = mass[j]
                                 vj = v[j]
                             rho_sum += mj * bspline_w(wp.sqrt(r2), prm.h)
-                            if prm.fs_divergence > 0.0 and j != i:
-                                # bulk volume m_j / (eps_j rho_f) of a water particle; d^3 of a wall one
-                                vol = m_wall / (porosity[i] * prm.rho_f)
-                                if j < prm.n_fluid:
-                                    vol = mass[j] / (porosity[j] * prm.rho_f)
-                                div_r -= vol * wp.dot(xij, grad_w(xij, prm.h))
                             if prm.turbulence != 0 and j != i:
                                 # volume m_j / rho_f: the strain rate needs no density of this pass
                                 gv += wp.outer(vj - vi, grad_w(xij, prm.h)) * (mj / prm.rho_f)
@@ -104,10 +94,7 @@ def density_and_surface(
     density[i] = rho
     ratio = rho / (porosity[i] * prm.rho_f)
     fs = int(0)
-    surface = ratio < prm.fs_threshold
-    if prm.fs_divergence > 0.0:
-        surface = div_r < prm.fs_divergence
-    if surface:
+    if ratio < prm.fs_threshold:
         fs = 1
         wp.atomic_add(fs_count, 0, 1)
     free_surface[i] = fs

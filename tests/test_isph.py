@@ -156,3 +156,19 @@ def test_dam_break_volume_ci(dam_break_ci):
     # 1.7 % at 8, 0.20 % at 16: docs/dam_break.json)
     sim, r = dam_break_ci
     assert r["volume_drift_rel"] < 0.01
+
+
+def test_free_surface_flags_the_top_layer_only():
+    # a still box of water against walls and floor: the top layer is free surface (P = 0), nothing against a
+    # wall or the floor is (number-density ratio)
+    d = 0.01
+    sc = _box_scene(["x-", "x+", "y-", "y+", "z-"], [0.08, 0.06, 0.06], [0.08, 0.06, 0.1], d=d)
+    sim = Simulation(sc, "cpu", log=lambda m: None)
+    s = sim.solvers["water"]
+    s.stage_neighbors()
+    s.stage_predictor(sim.dt)
+    z = sim.water.x.numpy()[:, 2]
+    fs = sim.water.fields["free_surface"].numpy()
+    top = z > z.max() - 0.5 * d
+    assert fs[top].all()
+    assert not fs[z < z.max() - 1.5 * d].any()

@@ -224,7 +224,6 @@ class IsphSolver:
         prm.delta = d
         prm.turbulence = 1 if sc.modules.turbulence else 0
         prm.fs_threshold = float(w.free_surface_threshold)
-        prm.fs_divergence = float(w.free_surface_divergence) if w.free_surface_test == "divergence" else 0.0
         prm.relaxation = float(w.relaxation)
         prm.gradient_correction = 1 if w.gradient_correction else 0
         prm.correction_det_min = CORRECTION_DET_MIN

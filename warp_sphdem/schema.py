@@ -144,11 +144,6 @@ class Water:
     ppe_max_iterations: int = F(500, lo=1, hi=100000)
     free_surface_threshold: float = F(0.95, lo=0.5, hi=1.0,
                                       doc="number-density ratio below which a particle is free surface (P = 0)")
-    free_surface_test: str = F("density", choices=("density", "divergence"),
-                               doc="'density': ratio rho / (eps rho_f) < free_surface_threshold; 'divergence': "
-                                   "div r < free_surface_divergence (Lee et al. 2008)")
-    free_surface_divergence: float = F(2.4, lo=0.5, hi=3.0, doc="div r below which a particle is free surface "
-                                                                "(3 inside a full kernel support, 3-D)")
     smagorinsky: float = F(0.12, lo=0.0, hi=1.0, doc="Smagorinsky constant C_s")
     gradient_correction: bool = F(True, doc="first-order kernel gradient correction of grad P (Bonet & Lok "
                                             "1999); false: plain eq. 13")
