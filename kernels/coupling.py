@@ -243,8 +243,13 @@ def fluid_at_soil(
     vr = u - vs[i]
     ks = drag_coefficient_per_solid(e, wp.length(vr), prm.nu, 2.0 * ri, prm.alpha_c, prm.beta_c, prm.eps_switch)
     # relaxation rates of v_r: the water's, eps K / C_r (eq. 16, K = (1 - eps) K_s), and the grain's,
-    # F_d / (m_s v_r) (none for a fixed grain)
-    rate = e * (1.0 - e) * ks / inertial_coefficient(e)
+    # F_d / (m_s v_r) (none for a fixed grain). The water's is the continuum one for a grain inside the
+    # water; a grain at the water's edge or among a few stray water particles (Shepard sum s < 1) hands its
+    # whole drag to the water it sees (reaction_on_fluid normalises by s), a fraction s of a full support's
+    # mass, so that water relaxes 1 / s faster. Without the 1 / s, stray pore water in a flowing dilated
+    # bed by the opening took up to 1e4 m/s^2 from the grains around it, reached 11 m/s within 4 ms and
+    # threw grains at 17 m/s (seed crop with saturated_cohesion_factor = 0, diverged at 0.31 s)
+    rate = e * (1.0 - e) * ks / inertial_coefficient(e) / wp.clamp(s, 0.05, 1.0)
     if fixed_s[i] == 0:
         rate += prm.rho_f * e * ks * vol / ms[i]
     drag[i] = particle_drag(e, vr, prm.nu, prm.rho_f, 2.0 * ri, vol, prm.alpha_c, prm.beta_c, prm.eps_switch) \
