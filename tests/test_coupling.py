@@ -267,3 +267,24 @@ def test_pore_water_of_a_static_settled_bed_stays_quiet():
     assert r2 < 1.1 * r1  # not growing
     assert x[:, 2].max() < z0 + 0.5 * D  # the water table does not climb
     assert x.min() >= 0.0 and x[:, :2].max() <= w  # none has left the box
+
+
+def test_stray_water_is_not_flung_by_the_grains_around_it():
+    # one water particle among 8 grains moving at 3 m/s (a stray pore-water particle in a flowing, dilated
+    # bed by the opening): the explicit drag may at most bring the water to the grains' velocity in one step.
+    # With the continuum water relaxation rate in the drag cap (no 1 / Shepard sum) the reaction of all 8
+    # grains landed on this one particle: 12.7 m/s after one step (measured), the blow-up of the seed crop
+    c = np.array([0.015, 0.015, 0.015])
+    corners = [(c + 0.6 * D * np.array([sx, sy, sz])).tolist() for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    data = {"scene": {"name": "stray"}, "modules": {"gravity": False, "dem": True, "sph": True, "coupling": True},
+            "domain": {"lo": [0, 0, 0], "hi": [0.03, 0.03, 0.03], "walls": []},
+            "soil": {"diameter": D}, "water": {"spacing": D},
+            "time": {"end": 1.0, "output_interval": 0.01, "dt": 0.002},
+            "regions": [{"phase": "soil", "shape": "points", "points": corners, "velocity": [3.0, 0.0, 0.0]},
+                        {"phase": "water", "shape": "points", "points": [c.tolist()]}]}
+    sim = Simulation(from_dict(Scene, data, src="test"), "cpu", log=lambda m: None)
+    sim.step()
+    vw = sim.water.v.numpy()[0]
+    vs = sim.soil.v.numpy()
+    assert 0.0 < vw[0] <= 3.0 * 1.01
+    assert (vs[:, 0] > 0.0).all()  # the grains are slowed, not reversed
