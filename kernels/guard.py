@@ -84,14 +84,11 @@ def retire_and_check(
         wp.atomic_max(status, 0, GUARD_NONFINITE)
         wp.atomic_min(status, 1 + GUARD_NONFINITE, index_offset + i)
         return
-    # retire: through the floor opening (centre below the floor plane: the floor is a plane of no
-    # thickness, so a particle kept below it could drift under the floor beside the opening, where
-    # nothing holds it), or fully past an open face
-    # the footprint is widened by the margin: a grain leaving at the edge of the opening, its centre just
-    # below the floor plane, has no floor contact (it is leaving) and can be pushed sideways under the
-    # floor by the grains falling after it; with the bare footprint it was then never retired, fell, and
-    # tripped the outside guard (the seed coupled run at 0.68 s, issue 6). The floor is a plane: a grain
-    # cannot reach below it anywhere but through the opening.
+    # retire: through the floor opening (centre below the floor plane), or fully past an open face. The
+    # floor is a plane of no thickness that no particle reaches below except through the opening, so the
+    # opening's footprint is widened by the margin: a grain leaving at its edge has no floor contact and
+    # can be pushed sideways under the floor by the grains after it; with the bare footprint it was never
+    # retired, fell, and tripped the outside guard (the seed coupled run at 0.68 s, issue 6)
     gone = False
     if (xi[2] < b.lo[2] and in_outlet(b, xi, r + b.margin)) or (xi[2] < b.lo[2] - r and face_open(b, 4)):
         gone = True

@@ -117,8 +117,6 @@ def correct_and_move(
     # eq. 13 (correction off): 1/(rho_i/eps) rather than eq. 17's 1/rho_f: with eq. 13's rho_i prefactor the
     # pair forces in clear water are then m_i m_j (P_i/rho_i^2 + P_j/rho_j^2) grad W, equal and opposite
     vn = vs - gp * (eps * dt / (inertial_coefficient(eps) * rho_div))
-    xn = xi + vn * (dt / eps)
-    if wall_gap > 0.0:
-        xn, vn = keep_inside(bnd, xn, vn, wall_gap)
+    xn, vn = keep_inside(bnd, xi + vn * (dt / eps), vn, wall_gap)
     v[i] = vn
     x[i] = xn

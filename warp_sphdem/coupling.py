@@ -114,8 +114,8 @@ class CouplingSolver:
         nominal mass those particles read rho / (eps rho_f) ~ 0.6-0.9, which the number-density criterion
         takes for a free surface: Dirichlet P = 0 rows along every wall inside the saturated bed, a pressure
         sink that drove ~1 m/s of spurious flow into the walls and blew the seed run up within 0.03 s even
-        with the grains fixed and the outlet closed. Deterministic (from the built positions), so a resumed
-        run recomputes the same masses."""
+        with the grains fixed and the outlet closed. The fitted masses travel with a checkpoint
+        (``state_arrays``), since the bed they were fitted to (after any pre-settle) has moved since."""
         from .builder import fill_region
 
         sc = self.sim.scene

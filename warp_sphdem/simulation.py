@@ -315,9 +315,9 @@ class Simulation:
         what, cause = _CAUSES.get(trip.code, ("an unknown failure", "unknown"))
         what = what.format(limit=self.speed_limit)
         p = self.phases.get(trip.phase)
-        pid = int(p.ids.numpy()[trip.particle]) if p is not None and trip.particle < p.count else trip.particle
-        where = ""
+        pid, where = trip.particle, ""
         if p is not None and trip.particle < p.count:
+            pid = int(p.ids.numpy()[trip.particle])
             xv = p.x.numpy()[trip.particle]
             vv = p.v.numpy()[trip.particle]
             where = (f" at x = ({xv[0]:.4g}, {xv[1]:.4g}, {xv[2]:.4g}) m, "
