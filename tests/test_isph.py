@@ -96,6 +96,79 @@ def test_ppe_modes_agree(monkeypatch):
         assert np.abs(out[mode] - out["ell"]).max() < 1e-4 * scale, mode
 
 
+def test_fused_cg_solves_as_warps_cg(monkeypatch):
+    """warp_sphdem.pcg (standard and Chronopoulos-Gear forms) runs the same Jacobi-CG as
+    warp.optim.linear.cg (same stopping rule: the same iterations, the same P to round-off) and is
+    deterministic: two solves of one system agree bitwise."""
+    from warp_sphdem import isph
+
+    sc = _box_scene(["x-", "x+", "y-", "y+", "z-"], [0.06, 0.04, 0.05], [0.06, 0.04, 0.06], ppe_tolerance=1e-6)
+    out, its = {}, {}
+    for impl in ("warp", "fused", "fused", "cgcg", "cgcg"):
+        monkeypatch.setattr(isph, "CG_IMPL", impl)
+        sim = Simulation(sc, "cpu", log=lambda m: None)
+        s = sim.solvers["water"]
+        assert s.cg_impl == impl
+        s.stage_neighbors()
+        s.stage_predictor(sim.dt)
+        s.stage_ppe(sim.dt)
+        st = s.stats()
+        assert st["cg_unconverged_steps"] == 0 and st["cg_residual_rel_last"] <= 1e-6
+        p = s.p.fields["pressure"].numpy()[: s.n].copy()
+        if impl in out:
+            assert np.array_equal(p, out[impl])
+        out[impl], its[impl] = p, st["cg_iterations_max"]
+    scale = np.abs(out["warp"]).max()
+    assert scale > 0 and its["warp"] > 5
+    for impl in ("fused", "cgcg"):
+        assert abs(its[impl] - its["warp"]) <= 1, impl
+        assert np.abs(out[impl] - out["warp"]).max() < 1e-5 * scale, impl
+
+
+def test_fused_cg_on_a_known_system_and_its_iteration_cap():
+    """1-D Dirichlet Laplacian (tridiagonal 2, -1) in the slot-major ELL layout: the solution of K x = b,
+    a warm start at the solution takes a few iterations at most, and maxiter stops an unconverged solve
+    and is recorded as such."""
+    from warp_sphdem.pcg import FusedCG
+
+    for method in FusedCG.METHODS:
+        _known_system(FusedCG, method)
+
+
+def _known_system(FusedCG, method):
+    n = 40
+    cols = np.zeros((2, n), np.int32)
+    vals = np.zeros((2, n), np.float32)
+    row_len = np.zeros(n, np.int32)
+    for r in range(n):
+        for nb in (r - 1, r + 1):
+            if 0 <= nb < n:
+                cols[row_len[r], r], vals[row_len[r], r] = nb, -1.0
+                row_len[r] += 1
+    K = 2.0 * np.eye(n) - np.eye(n, k=1) - np.eye(n, k=-1)
+    x_ref = np.sin(np.linspace(0.0, 3.0, n)) + 0.1
+    b = (K @ x_ref).astype(np.float32)
+    A = [wp.array(a, device="cpu") for a in (cols, vals, row_len, np.full(n, 2.0, np.float32),
+                                              np.full(n, 0.5, np.float32), b)]
+    stats_i = wp.zeros(5, dtype=wp.int32, device="cpu")
+    stats_f = wp.zeros(2, dtype=float, device="cpu")
+    cg = FusedCG(n, "cpu", 1e-6, 200, method=method)
+    x = wp.zeros(n, dtype=float, device="cpu")
+    cg.solve(*A, x)
+    cg.record(stats_i, stats_f)
+    assert np.abs(x.numpy() - x_ref).max() < 1e-4
+    cold = cg.iterations()
+    assert 0 < cold <= n  # CG's exact-arithmetic bound (n distinct eigenvalues)
+    assert stats_i.numpy()[3] == 0 and stats_f.numpy()[1] <= 1e-6
+    cg.solve(*A, x)  # warm start at the (float32) solution: a few iterations of round-off
+    assert cg.iterations() < cold / 4
+    capped = FusedCG(n, "cpu", 1e-6, 3, method=method)
+    x0 = wp.zeros(n, dtype=float, device="cpu")
+    capped.solve(*A, x0)
+    capped.record(stats_i, stats_f)
+    assert capped.iterations() == 3 and stats_i.numpy()[3] == 1 and stats_f.numpy()[1] > 1e-6
+
+
 def _run_metric(metric_cls, scene_name, overrides):
     from warp_sphdem.scenes import load_scene
 

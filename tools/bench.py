@@ -331,8 +331,12 @@ def main(argv=None):
     ap.add_argument("--tag", default=None, help="file name stem (default <device>-<date>)")
     ap.add_argument("--isph-modes", default="ell", help="PPE operators to time: ell, matrix_free, bsr")
     ap.add_argument("--coupled-variants", default="", help="also time: fullcheck (the DEM displacement test as "
-                    "its own kernel every step), bd<N> (DEM kernels at N threads per block)")
+                    "its own kernel every step), bd<N> (DEM kernels at N threads per block), warpcg (the PPE "
+                    "with warp.optim.linear.cg instead of warp_sphdem.pcg), cgcg (its Chronopoulos-Gear form), "
+                    "set:<key>=<value> (a scene override, e.g. set:soil.neighbor_skin=0.3)")
     ap.add_argument("--isph-tols", default="1e-6", help="CG tolerances to time (1e-6: the validation scenes')")
+    ap.add_argument("--isph-cg", default="fused", help="CG implementations to time: fused (warp_sphdem.pcg), warp "
+                    "(warp.optim.linear.cg)")
     args = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()
@@ -372,9 +376,9 @@ def main(argv=None):
             from bench_isph import bench_isph
 
             for mode in args.isph_modes.split(","):
-                for tol in (float(t) for t in args.isph_tols.split(",")):
+                for tol, impl in ((float(t), c) for t in args.isph_tols.split(",") for c in args.isph_cg.split(",")):
                     results += bench_isph(str(device), [s for s in sizes if s <= (4_000_000 if gpu else 10_000)],
-                                          10 if gpu else 3, ppe_mode=mode, tol=tol)
+                                          10 if gpu else 3, ppe_mode=mode, tol=tol, cg_impl=impl)
                     for r in results[-1:]:
                         print(f"  {r['name']}: {r['particle_steps_per_s']:.3e} particle-steps/s, "
                               f"{r['cg_iterations_mean']:.0f} CG iterations", flush=True)
@@ -385,19 +389,38 @@ def main(argv=None):
             res = "seed" if gpu else "ci"
             # the preset (10 DEM steps per contact time) and the default 20, same run; --coupled-variants
             # adds the step as it was before the fused displacement test and other DEM block sizes
-            runs = [("", (), None, "preset"), ("-N20", ("time.dem_steps_per_contact=20",), None, "N = 20")]
+            runs = [("", (), None, "preset", "fused"),
+                    ("-N20", ("time.dem_steps_per_contact=20",), None, "N = 20", "fused")]
             for v in filter(None, args.coupled_variants.split(",")):
                 if v == "fullcheck":
                     runs.append(("-fullcheck", (), _full_check_every_step, "displacement test as its own kernel"
-                                 " every DEM step (before the fused test)"))
+                                 " every DEM step (before the fused test)", "fused"))
+                elif v == "warpcg":
+                    runs.append(("-warpcg", (), None, "PPE solved by warp.optim.linear.cg (before the fused CG)",
+                                 "warp"))
+                elif v == "cgcg":
+                    runs.append(("-cgcg", (), None, "PPE solved by the Chronopoulos-Gear form of warp_sphdem.pcg "
+                                 "(2 launches per iteration)", "cgcg"))
+                elif v.startswith("set:"):
+                    key = v[4:]
+                    name, _, value = key.partition("=")
+                    runs.append((f"-{name.split('.')[-1]}{value}", (key,), None, f"override {key}", "fused"))
                 elif v.startswith("bd"):
-                    runs.append((f"-{v}", (), _dem_block_dim(int(v[2:])), f"DEM kernels at {v[2:]} threads per block"))
+                    runs.append((f"-{v}", (), _dem_block_dim(int(v[2:])),
+                                 f"DEM kernels at {v[2:]} threads per block", "fused"))
                 else:
-                    raise SystemExit(f"--coupled-variants: unknown variant {v!r} (fullcheck, bd<N>)")
-            for tag, ov, tweak, variant in runs:
-                results.append(bench_scene(device, "ground-collapse", res, 0.2 if gpu else 0.01,
-                                           name=f"coupled-ground-collapse-{res}{tag}", overrides=ov, tweak=tweak,
-                                           variant=variant, profile_kernels=(tag == "")))
+                    raise SystemExit(f"--coupled-variants: unknown variant {v!r} (fullcheck, bd<N>, warpcg, cgcg, "
+                                     "set:<key>=<value>)")
+            from warp_sphdem import isph
+
+            for tag, ov, tweak, variant, cg_impl in runs:
+                saved, isph.CG_IMPL = isph.CG_IMPL, cg_impl
+                try:
+                    results.append(bench_scene(device, "ground-collapse", res, 0.2 if gpu else 0.01,
+                                               name=f"coupled-ground-collapse-{res}{tag}", overrides=ov,
+                                               tweak=tweak, variant=variant, profile_kernels=(tag == "")))
+                finally:
+                    isph.CG_IMPL = saved
                 r = results[-1]
                 print(f"  {r['name']}: {r['sim_seconds_per_wall_second']:.3f} sim s / wall s "
                       f"({1.0 / r['sim_seconds_per_wall_second']:.1f} wall s per sim s), "

@@ -38,19 +38,22 @@ def block_scene(n: int, d: float = 0.003, tol: float = 1e-6):
     return from_dict(Scene, data, src="bench")
 
 
-def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell", tol: float = 1e-6) -> list[dict]:
+def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell", tol: float = 1e-6,
+               cg_impl: str = "fused") -> list[dict]:
     """Full ISPH step on :func:`block_scene`; ``ppe_mode`` one of ``warp_sphdem.isph.PPE_MODES``, ``tol``
-    the CG relative tolerance (1e-6: that of the dam-break and hydrostatic validation scenes)."""
+    the CG relative tolerance (1e-6: that of the dam-break and hydrostatic validation scenes), ``cg_impl``
+    one of ``warp_sphdem.isph.CG_IMPLS``."""
     from warp_sphdem import isph
     from warp_sphdem.simulation import Simulation
 
     out = []
     for n in sizes:
         saved, isph.PPE_MODE = isph.PPE_MODE, ppe_mode
+        saved_cg, isph.CG_IMPL = isph.CG_IMPL, cg_impl
         try:
             sim = Simulation(block_scene(n, tol=tol), device, log=lambda m: None)
         finally:
-            isph.PPE_MODE = saved
+            isph.PPE_MODE, isph.CG_IMPL = saved, saved_cg
         s = sim.solvers["water"]
         dt = sim.dt
         sim.step()  # compile and warm up
@@ -76,6 +79,7 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
         tot = sum(share.values())
         tag = "" if ppe_mode == "ell" else f"{ppe_mode.replace('_', '-')}-"
         tag += "" if tol == 1e-6 else f"tol{tol:g}-"
+        tag += {"fused": "", "warp": "warpcg-"}.get(s.cg_impl, f"{s.cg_impl}-") if ppe_mode == "ell" else ""
         out.append({
             "name": f"isph-{tag}{n}",
             "device": str(device),
@@ -92,6 +96,7 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
             "ppe_seconds_per_cg_iteration": (share["ppe"] / max(1, steps // 2)) / max(st["cg_iterations_mean"], 1.0),
             "cg_unconverged_steps": st["cg_unconverged_steps"],
             "ppe_mode": s.ppe_mode,
+            "cg_impl": s.cg_impl,
             "stage_time_share": {k: v / tot for k, v in share.items()},
         })
     return out
@@ -133,11 +138,13 @@ def main(argv=None):
     ap.add_argument("--no-example", action="store_true")
     ap.add_argument("--ppe-modes", default="ell", help="comma-separated: ell, matrix_free, bsr")
     ap.add_argument("--tol", type=float, default=1e-6)
+    ap.add_argument("--cg", default="fused", help="comma-separated CG implementations: fused, warp")
     a = ap.parse_args(argv)
     wp.config.quiet = True
     res = []
     for mode in a.ppe_modes.split(","):
-        res += bench_isph(a.device, a.sizes, a.steps, ppe_mode=mode, tol=a.tol)
+        for impl in a.cg.split(","):
+            res += bench_isph(a.device, a.sizes, a.steps, ppe_mode=mode, tol=a.tol, cg_impl=impl)
     if not a.no_example:
         res.append(bench_warp_example_sph(a.device, a.example_steps))
     print(json.dumps(res, indent=1))

@@ -6,8 +6,9 @@ One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no
    (cell = kernel radius 2.4 d);
 2. predictor: particle density, free-surface flags, eddy viscosity, v* (eq. 16);
 3. PPE: assemble eq. 19 (Laplacian eq. 14, relaxation alpha = ``water.relaxation``), solve with
-   ``warp.optim.linear.cg`` and the Jacobi (``"diag"``) preconditioner, tolerance ``water.ppe_tolerance``
-   relative to |b|, at most ``water.ppe_max_iterations`` iterations; iterations and final residual are
+   Jacobi-preconditioned conjugate gradients (:class:`~warp_sphdem.pcg.FusedCG`, three launches per
+   iteration; ``cg_impl="warp"``: ``warp.optim.linear.cg`` with its ``"diag"`` preconditioner, the same
+   iteration and stopping rule), tolerance ``water.ppe_tolerance`` relative to |b|, at most ``water.ppe_max_iterations`` iterations; iterations and final residual are
    accumulated in device arrays that :meth:`IsphSolver.stats` reads;
 4. corrector: eq. 17 and the position update x += dt v / eps.
 
@@ -68,8 +69,8 @@ a): the mirror's y-walls and floor carry no horizontal pressure slope, which slo
 default stays ``"mirror"`` until the dam-break reference is settled.
 
 CG on the CPU checks the residual every iteration on the host (CPU kernels are synchronous, so the
-read stalls nothing); on CUDA it runs with ``check_every = 0`` (device-side stopping through a conditional
-graph) so the step can be captured.
+read stalls nothing); on CUDA the stopping test runs on the device (``wp.capture_while``, a conditional
+graph node) so the step can be captured.
 
 PPE operator (``ppe_mode``): ``"ell"`` (default) assembles K's rows once per step in rank space, the water
 particles numbered in cell order (``fluid_ranks``: a scan over the grid's sorted slots), stored slot-major
@@ -91,6 +92,7 @@ from warp.optim.linear import LinearOperator, aslinearoperator, cg
 from warp.sparse import bsr_mv, bsr_set_from_triplets, bsr_zeros
 
 from .grid import NeighborGrid
+from .pcg import FusedCG
 from .kernels import guard
 from .kernels import ppe as ppek
 from .kernels import sph_corrector as corr
@@ -108,6 +110,10 @@ CORRECTION_DET_MIN = 0.05  # det B_i below which grad P stays uncorrected (a hal
 PPE_MODE = "ell"  # see the module docstring
 WALL_PASSES = 1  # PPE solves per step, each with wall pressures extrapolated from the last P (docstring)
 PPE_MODES = ("ell", "matrix_free", "bsr")
+# fused / cgcg: warp_sphdem.pcg's standard (3 launches per iteration) and Chronopoulos-Gear (2) forms (ell mode
+# only); warp: warp.optim.linear.cg
+CG_IMPLS = ("fused", "cgcg", "warp")
+CG_IMPL = "fused"  # see the module docstring; "warp" for the benchmark's comparison
 
 
 def lattice_kernel_sum(h: float, d: float) -> float:
@@ -168,7 +174,7 @@ def wall_particles(domain, d: float, layers: int = WALL_LAYERS, *, outlet_cover:
 class IsphSolver:
     """Water phase solver; see the module docstring. ``IsphSolver(sim, particles)``."""
 
-    def __init__(self, sim, particles, *, ppe_mode: str | None = None):
+    def __init__(self, sim, particles, *, ppe_mode: str | None = None, cg_impl: str | None = None):
         self.sim = sim
         self.p = p = particles
         sc = sim.scene
@@ -285,8 +291,18 @@ class IsphSolver:
         self._cg_x = x
         self.A = LinearOperator(shape=(m, m), dtype=wp.float32, device=dev, matvec=self._matvec)
         self.M = aslinearoperator(dinv)
-        self._cg = cg(self.A, b, x, tol=self.tol, atol=0.0, maxiter=self.maxiter,
-                      M=self.M, check_every=self._check_every, use_cuda_graph=self.ppe_mode != "bsr", run=False)
+        cg_impl = cg_impl or CG_IMPL
+        if cg_impl not in CG_IMPLS:
+            raise ValueError(f"cg_impl must be one of {CG_IMPLS}, got {cg_impl!r}")
+        self.cg_impl = cg_impl if self.ppe_mode == "ell" else "warp"
+        self._fcg = None
+        if self.cg_impl != "warp":
+            self._fcg = FusedCG(m, dev, self.tol, self.maxiter,
+                                method="cgcg" if self.cg_impl == "cgcg" else "standard")
+        if self._fcg is None:
+            self._cg = cg(self.A, b, x, tol=self.tol, atol=0.0, maxiter=self.maxiter,
+                          M=self.M, check_every=self._check_every, use_cuda_graph=self.ppe_mode != "bsr",
+                          run=False)
         self.h_water = self._water_height()
         self._graph = None
         self._graph_dt = None
@@ -387,12 +403,18 @@ class IsphSolver:
                                                                     self.diag_r, ELL_CAPACITY, self.t_rows,
                                                                     self.t_cols, self.t_vals], device=self.device)
                 bsr_set_from_triplets(self.bsr, self.t_rows, self.t_cols, self.t_vals, prune_numerical_zeros=True)
-        out = self._cg()
+        if self._fcg is not None:
+            self._fcg.solve(self.ell_cols, self.ell_vals, self.ell_len, self.diag_r, self.inv_diag_r, self.rhs_r,
+                            self.x_r)
+        else:
+            out = self._cg()
         if self.ranked:
             wp.launch(ppek.from_rank_space, dim=self.n, inputs=[self.perm, self.x_r, f["pressure"]],
                       device=self.device)
         wp.launch(ppek.mark_pressure_known, dim=1, inputs=[self.have_p], device=self.device)
-        if self._check_every > 0:
+        if self._fcg is not None:
+            self._fcg.record(self.stats_i, self.stats_f)
+        elif self._check_every > 0:
             it, err, atol = out
             bnorm = atol / self.tol if self.tol > 0 else 1.0
             rel = err / bnorm if bnorm > 0 else 0.0
@@ -499,6 +521,8 @@ class IsphSolver:
         if self.ell_cols is not None:
             arrs += [self.ell_cols, self.ell_vals, self.ell_len] + self._ranked_arrays
         total = sum(int(a.capacity) for a in arrs) + int(self.grid.bytes)
+        if self._fcg is not None:
+            return total + self._fcg.device_bytes()
         c = self._cg
         for name in ("_r_and_z_buf", "_p_and_Ap", "_residuals"):
             a = getattr(c, name, None)
