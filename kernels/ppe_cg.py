@@ -18,7 +18,8 @@ launch is writing. On the CPU (tiles run with one thread per block) a single blo
 
 Scalars ``sc``: [0] rz of the current direction, [1] rz of the last update, [2] b.b tol^2 (the absolute
 stopping residual squared, as Warp's ``atol_sq``), [3] r.r, [4:8] the Chronopoulos-Gear alpha, gamma
-(read, written). ``it_cond``: [0] iterations done, [1] loop condition for ``wp.capture_while``.
+(read, written). ``it_cond``: [0] iterations done, [1] loop condition for ``wp.capture_while``, [2] the
+iteration count as ``cgcg_update`` reads it.
 
 Two launches per iteration (``method="cgcg"``): the Chronopoulos & Gear (1989, J. Comput. Appl. Math. 25,
 153-168) form of the same preconditioned CG, which takes both inner products of an iteration (r.u and
@@ -240,9 +241,11 @@ def cgcg_product(
     w: wp.array(dtype=float),
     part: wp.array2d(dtype=float),
     sc: wp.array(dtype=float),
+    it_cond: wp.array(dtype=wp.int32),
 ):
     """Chronopoulos-Gear: w = K u and partials of gamma = r.u, delta = w.u, r.r in one pass; block 0 moves
-    this iteration's (alpha, gamma) to the slots the next ``cgcg_update`` reads."""
+    this iteration's (alpha, gamma) and the iteration count to the slots the next ``cgcg_update`` reads
+    (that kernel's block 0 rewrites the originals while its other blocks read)."""
     blk, lane = wp.tid()
     bd = wp.block_dim()
     g = float(0.0)
@@ -268,6 +271,7 @@ def cgcg_product(
         if blk == 0:
             sc[4] = sc[6]
             sc[5] = sc[7]
+            it_cond[2] = it_cond[0]
 
 
 @wp.kernel
@@ -294,7 +298,7 @@ def cgcg_update(
     g = grid_total(part, 0, nblocks, lane, bd)
     dl = grid_total(part, 1, nblocks, lane, bd)
     rr = grid_total(part, 2, nblocks, lane, bd)
-    it = it_cond[0]
+    it = it_cond[2]
     go = rr > sc[2] and it < maxiter
     alpha = float(0.0)
     beta = float(0.0)

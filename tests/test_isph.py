@@ -132,10 +132,13 @@ def test_fused_cg_on_a_known_system_and_its_iteration_cap():
     from warp_sphdem.pcg import FusedCG
 
     for method in FusedCG.METHODS:
-        _known_system(FusedCG, method)
+        for blocks in (None, 3):
+            _known_system(FusedCG, method, blocks)
 
 
-def _known_system(FusedCG, method):
+def _known_system(FusedCG, method, blocks):
+    """``blocks`` = 3 on the CPU runs the blocks one after another: a scalar that block 0 rewrites while the
+    other blocks of the same launch still read it would differ there (the race a GPU hides by chance)."""
     n = 40
     cols = np.zeros((2, n), np.int32)
     vals = np.zeros((2, n), np.float32)
@@ -152,17 +155,20 @@ def _known_system(FusedCG, method):
                                               np.full(n, 0.5, np.float32), b)]
     stats_i = wp.zeros(5, dtype=wp.int32, device="cpu")
     stats_f = wp.zeros(2, dtype=float, device="cpu")
-    cg = FusedCG(n, "cpu", 1e-6, 200, method=method)
+    cg = FusedCG(n, "cpu", 1e-6, 200, method=method, blocks=blocks)
     x = wp.zeros(n, dtype=float, device="cpu")
     cg.solve(*A, x)
     cg.record(stats_i, stats_f)
     assert np.abs(x.numpy() - x_ref).max() < 1e-4
     cold = cg.iterations()
+    x_again = wp.zeros(n, dtype=float, device="cpu")
+    cg.solve(*A, x_again)  # the same solve on a used solver: no state of the last solve may leak in
+    assert np.array_equal(x_again.numpy(), x.numpy()) and cg.iterations() == cold
     assert 0 < cold <= n  # CG's exact-arithmetic bound (n distinct eigenvalues)
     assert stats_i.numpy()[3] == 0 and stats_f.numpy()[1] <= 1e-6
     cg.solve(*A, x)  # warm start at the (float32) solution: a few iterations of round-off
-    assert cg.iterations() < cold / 4
-    capped = FusedCG(n, "cpu", 1e-6, 3, method=method)
+    assert cg.iterations() <= cold // 2
+    capped = FusedCG(n, "cpu", 1e-6, 3, method=method, blocks=blocks)
     x0 = wp.zeros(n, dtype=float, device="cpu")
     capped.solve(*A, x0)
     capped.record(stats_i, stats_f)

@@ -21,7 +21,7 @@ class FusedCG:
     METHODS = ("standard", "cgcg")
 
     def __init__(self, n: int, device, tol: float, maxiter: int, block_dim: int = BLOCK_DIM,
-                 method: str = "standard"):
+                 method: str = "standard", blocks: int | None = None):
         if method not in self.METHODS:
             raise ValueError(f"method must be one of {self.METHODS}, got {method!r}")
         self.method = method
@@ -32,6 +32,8 @@ class FusedCG:
         # tiles run one thread per block on the CPU; one block there walks all rows in order
         self.block_dim = int(block_dim) if dev.is_cuda else 1
         self.blocks = min((n + self.block_dim - 1) // self.block_dim, k.MAX_BLOCKS) if dev.is_cuda else 1
+        if blocks is not None:  # tests: several blocks on the CPU run in order, so a block that reads what
+            self.blocks = int(blocks)  # block 0 of the same launch writes sees the new value there
         self.r = wp.zeros(n, dtype=float, device=dev)
         self.z = wp.zeros(n, dtype=float, device=dev)
         self.p = wp.zeros(n, dtype=float, device=dev)
@@ -39,7 +41,7 @@ class FusedCG:
         self.s = wp.zeros(n if method == "cgcg" else 1, dtype=float, device=dev)
         self.part = wp.zeros((3, self.blocks), dtype=float, device=dev)
         self.sc = wp.zeros(8, dtype=float, device=dev)
-        self.it_cond = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.it_cond = wp.zeros(3, dtype=wp.int32, device=dev)
 
     def device_bytes(self) -> int:
         return sum(a.capacity for a in (self.r, self.z, self.p, self.q, self.s, self.part, self.sc, self.it_cond))
@@ -54,13 +56,14 @@ class FusedCG:
         self._tiled(k.cg_start_finish, [self.part, g, self.tol, self.maxiter, self.sc, self.it_cond], blocks=1)
         if self.method == "cgcg":
             # r and u (here z) from cg_start; w (here q) = K u and the first partials, then update / product
-            self._tiled(k.cgcg_product, [cols, vals, row_len, diag, self.z, self.r, n, g, self.q, self.part, self.sc])
+            self._tiled(k.cgcg_product, [cols, vals, row_len, diag, self.z, self.r, n, g, self.q, self.part, self.sc,
+                                         self.it_cond])
 
             def cg_iteration():
                 self._tiled(k.cgcg_update, [inv_diag, self.q, n, g, self.maxiter, self.part, self.sc, self.it_cond,
                                             self.p, self.s, x, self.r, self.z])
                 self._tiled(k.cgcg_product, [cols, vals, row_len, diag, self.z, self.r, n, g, self.q, self.part,
-                                             self.sc])
+                                             self.sc, self.it_cond])
 
             wp.capture_while(self.it_cond[1:2], cg_iteration)
             self._tiled(k.cgcg_residual, [self.part, g, self.sc], blocks=1)
