@@ -373,6 +373,16 @@ def from_rank_space(perm: wp.array(dtype=wp.int32), x_r: wp.array(dtype=float), 
     pressure[perm[r]] = x_r[r]
 
 
+@wp.func
+def ell_row(cols: wp.array2d(dtype=wp.int32), vals: wp.array2d(dtype=float), row_len: wp.array(dtype=wp.int32),
+            diag: wp.array(dtype=float), x: wp.array(dtype=float), r: int):
+    """(K x)_r from the stored row r (slot-major ELL, diagonal apart)."""
+    acc = diag[r] * x[r]
+    for s in range(row_len[r]):
+        acc += vals[s, r] * x[cols[s, r]]
+    return acc
+
+
 @wp.kernel
 def ell_matvec(
     cols: wp.array2d(dtype=wp.int32),
@@ -387,10 +397,7 @@ def ell_matvec(
 ):
     """z = alpha K x + beta y from the stored rows (Dirichlet rows have no entries and K_ii = 1)."""
     r = wp.tid()
-    acc = diag[r] * xin[r]
-    for s in range(row_len[r]):
-        acc += vals[s, r] * xin[cols[s, r]]
-    z[r] = alpha * acc + beta * y[r]
+    z[r] = alpha * ell_row(cols, vals, row_len, diag, xin, r) + beta * y[r]
 
 
 @wp.kernel

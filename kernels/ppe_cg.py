@@ -34,20 +34,11 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-from .ppe import record_one
+from .ppe import ell_row, record_one
 
 # partial sums per reduction: each block re-sums them (4096 / 256 = 16 loads a thread); at 1024 the 4e6-row
 # product ran 11 % slower than one thread per row (too few rows in flight to hide the gathers' latency)
 MAX_BLOCKS = 4096
-
-
-@wp.func
-def ell_row(cols: wp.array2d(dtype=wp.int32), vals: wp.array2d(dtype=float), row_len: wp.array(dtype=wp.int32),
-            diag: wp.array(dtype=float), x: wp.array(dtype=float), r: int):
-    acc = diag[r] * x[r]
-    for s in range(row_len[r]):
-        acc += vals[s, r] * x[cols[s, r]]
-    return acc
 
 
 @wp.func

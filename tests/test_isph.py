@@ -74,6 +74,16 @@ def test_cg_matches_direct_solve(closed):
         assert fs.sum() > 0 and np.all(p_cg[fs == 1] == 0.0)
 
 
+def _first_ppe(sc):
+    """The water solver of ``sc`` after one neighbour, predictor and PPE stage (CPU)."""
+    sim = Simulation(sc, "cpu", log=lambda m: None)
+    s = sim.solvers["water"]
+    s.stage_neighbors()
+    s.stage_predictor(sim.dt)
+    s.stage_ppe(sim.dt)
+    return s
+
+
 def test_ppe_modes_agree(monkeypatch):
     """The ranked ELL rows, the matrix-free product and warp.sparse BSR solve the same system."""
     from warp_sphdem import isph
@@ -82,12 +92,8 @@ def test_ppe_modes_agree(monkeypatch):
     out = {}
     for mode in isph.PPE_MODES:
         monkeypatch.setattr(isph, "PPE_MODE", mode)
-        sim = Simulation(sc, "cpu", log=lambda m: None)
-        s = sim.solvers["water"]
+        s = _first_ppe(sc)
         assert s.ppe_mode == mode
-        s.stage_neighbors()
-        s.stage_predictor(sim.dt)
-        s.stage_ppe(sim.dt)
         assert s.stats()["cg_unconverged_steps"] == 0
         out[mode] = s.p.fields["pressure"].numpy()[: s.n].copy()
     scale = np.abs(out["ell"]).max()
@@ -106,12 +112,8 @@ def test_fused_cg_solves_as_warps_cg(monkeypatch):
     out, its = {}, {}
     for impl in ("warp", "fused", "fused", "cgcg", "cgcg"):
         monkeypatch.setattr(isph, "CG_IMPL", impl)
-        sim = Simulation(sc, "cpu", log=lambda m: None)
-        s = sim.solvers["water"]
+        s = _first_ppe(sc)
         assert s.cg_impl == impl
-        s.stage_neighbors()
-        s.stage_predictor(sim.dt)
-        s.stage_ppe(sim.dt)
         st = s.stats()
         assert st["cg_unconverged_steps"] == 0 and st["cg_residual_rel_last"] <= 1e-6
         p = s.p.fields["pressure"].numpy()[: s.n].copy()

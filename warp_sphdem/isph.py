@@ -286,23 +286,20 @@ class IsphSolver:
             self.t_cols = wp.zeros(nt, dtype=wp.int32, device=dev)
             self.t_vals = wp.zeros(nt, dtype=float, device=dev)
             self._check_every = 10  # the BSR topology is rebuilt on the host's schedule: no capture
-        b, x, dinv = ((self.rhs_r, self.x_r, self.inv_diag_r) if self.ranked else
-                      (self.rhs, p.fields["pressure"], self.inv_diag))
-        self._cg_x = x
-        self.A = LinearOperator(shape=(m, m), dtype=wp.float32, device=dev, matvec=self._matvec)
-        self.M = aslinearoperator(dinv)
         cg_impl = cg_impl or CG_IMPL
         if cg_impl not in CG_IMPLS:
             raise ValueError(f"cg_impl must be one of {CG_IMPLS}, got {cg_impl!r}")
         self.cg_impl = cg_impl if self.ppe_mode == "ell" else "warp"
-        self._fcg = None
+        self._fcg = self._cg = None
         if self.cg_impl != "warp":
             self._fcg = FusedCG(m, dev, self.tol, self.maxiter,
                                 method="cgcg" if self.cg_impl == "cgcg" else "standard")
-        if self._fcg is None:
-            self._cg = cg(self.A, b, x, tol=self.tol, atol=0.0, maxiter=self.maxiter,
-                          M=self.M, check_every=self._check_every, use_cuda_graph=self.ppe_mode != "bsr",
-                          run=False)
+        else:
+            b, x, dinv = ((self.rhs_r, self.x_r, self.inv_diag_r) if self.ranked else
+                          (self.rhs, p.fields["pressure"], self.inv_diag))
+            A = LinearOperator(shape=(m, m), dtype=wp.float32, device=dev, matvec=self._matvec)
+            self._cg = cg(A, b, x, tol=self.tol, atol=0.0, maxiter=self.maxiter, M=aslinearoperator(dinv),
+                          check_every=self._check_every, use_cuda_graph=self.ppe_mode != "bsr", run=False)
         self.h_water = self._water_height()
         self._graph = None
         self._graph_dt = None

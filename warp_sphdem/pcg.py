@@ -32,8 +32,10 @@ class FusedCG:
         # tiles run one thread per block on the CPU; one block there walks all rows in order
         self.block_dim = int(block_dim) if dev.is_cuda else 1
         self.blocks = min((n + self.block_dim - 1) // self.block_dim, k.MAX_BLOCKS) if dev.is_cuda else 1
-        if blocks is not None:  # tests: several blocks on the CPU run in order, so a block that reads what
-            self.blocks = int(blocks)  # block 0 of the same launch writes sees the new value there
+        if blocks is not None:
+            # tests: several blocks on the CPU run in order, so a block reading a scalar that block 0 of the
+            # same launch writes sees the new value there (a race a GPU may hide)
+            self.blocks = int(blocks)
         self.r = wp.zeros(n, dtype=float, device=dev)
         self.z = wp.zeros(n, dtype=float, device=dev)
         self.p = wp.zeros(n, dtype=float, device=dev)
