@@ -54,7 +54,15 @@ SECANT_STEPS = 4
 def rupture_distance(volume: float, contact_angle: float):
     """Rupture separation s_c = (1 + theta/2) V^(1/3) in m (Lian, Thornton & Adams 1993, eq. for the
     critical separation), ``volume`` in m^3, ``contact_angle`` in rad."""
-    return (1.0 + 0.5 * contact_angle) * wp.pow(wp.max(volume, 0.0), 1.0 / 3.0)
+    return (1.0 + 0.5 * contact_angle) * wp.cbrt(wp.max(volume, 0.0))
+
+
+@wp.func
+def within_rupture(gap: float, volume: float, contact_angle: float):
+    """gap <= :func:`rupture_distance` (V, theta), tested as gap^3 <= (1 + theta/2)^3 V: no cube root on the
+    DEM step's path, where every candidate pair in reach asks it every sub-step."""
+    c = 1.0 + 0.5 * contact_angle
+    return gap <= 0.0 or gap * gap * gap <= c * c * c * wp.max(volume, 0.0)
 
 
 @wp.func
@@ -233,7 +241,7 @@ def liquid_bridge_force(r1: float, r2: float, gap: float, volume: float, contact
     :func:`bridge_force_tabulated`, which falls back to this outside its table."""
     if volume <= 0.0 or r1 <= 0.0 or r2 <= 0.0 or surface_tension <= 0.0:
         return 0.0
-    if gap > rupture_distance(volume, contact_angle):
+    if not within_rupture(gap, volume, contact_angle):
         return 0.0
     # the force is symmetric in the spheres: solve on the smaller one (its filling angle is the larger)
     ra = wp.min(r1, r2)
@@ -295,7 +303,7 @@ def table_coordinate(s: float, v: float, theta: float):
     q(s) / q(s_c), q = z / (1 + z), z = s / sqrt(v). The second resolves the drop near contact, whose width
     scales as sqrt(V / R) (Rabinovich et al. 2005), the first the steep end of thin bridges near rupture."""
     rv = wp.sqrt(v)
-    sc = (1.0 + 0.5 * theta) * wp.pow(v, 1.0 / 3.0)
+    sc = (1.0 + 0.5 * theta) * wp.cbrt(v)
     zc = sc / rv
     z = s / rv
     return wp.clamp(0.5 * (s / sc + z * (1.0 + zc) / ((1.0 + z) * zc)), 0.0, 1.0)
@@ -304,7 +312,7 @@ def table_coordinate(s: float, v: float, theta: float):
 @wp.func
 def table_gap(xi: float, v: float, theta: float):
     """Inverse of :func:`table_coordinate` by bisection (table build only): s / R1 at coordinate ``xi``."""
-    sc = (1.0 + 0.5 * theta) * wp.pow(v, 1.0 / 3.0)
+    sc = (1.0 + 0.5 * theta) * wp.cbrt(v)
     lo = float(0.0)
     hi = sc
     for _i in range(40):
@@ -370,13 +378,13 @@ def bridge_force_tabulated(bt: BridgeTable, r1: float, r2: float, gap: float, vo
     the per-call solve where the pair lies outside the table."""
     if volume <= 0.0 or r1 <= 0.0 or r2 <= 0.0 or surface_tension <= 0.0:
         return 0.0
-    sc = rupture_distance(volume, bt.theta)
-    if gap > sc:
+    if not within_rupture(gap, volume, bt.theta):
         return 0.0
     ra = wp.min(r1, r2)
     rr = wp.max(r1, r2) / ra
     v = volume / (ra * ra * ra)
-    fy = (wp.log(v) - TABLE_LNV0) / TABLE_DLNV
+    lnv = wp.log(v)
+    fy = (lnv - TABLE_LNV0) / TABLE_DLNV
     fr = (rr - 1.0) / TABLE_DR
     if bt.planes < 2 or fy < 0.0 or fy > float(TABLE_NY - 1) or fr > float(bt.planes - 1):
         return liquid_bridge_force(r1, r2, gap, volume, bt.theta, surface_tension)
@@ -385,7 +393,7 @@ def bridge_force_tabulated(bt: BridgeTable, r1: float, r2: float, gap: float, vo
     s = wp.max(gap, 0.0) / ra
     fs = wp.min(s / bt.ds, float(TABLE_NS - 1))
     f = float(0.0)
-    if wp.log(v) >= _cap_lerp(bt.sat_lnv, k, wr, fs):
+    if lnv >= _cap_lerp(bt.sat_lnv, k, wr, fs):
         # past the pendular cap: the force of b1 = BETA_MAX at this gap
         f = _cap_lerp(bt.sat_force, k, wr, fs)
     else:

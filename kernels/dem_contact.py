@@ -51,7 +51,7 @@ import warp as wp
 # forward only: no adjoints are needed, and they triple the CPU compile time
 wp.set_module_options({"enable_backward": False})
 
-from .cohesion import BridgeTable, bridge_force_tabulated, bridge_volume_from_water, rupture_distance
+from .cohesion import BridgeTable, bridge_force_tabulated, bridge_volume_from_water, rupture_distance, within_rupture
 from .guard import Boundary, face_open, in_outlet, outlet_is_open
 from .dem_neighbors import entry_pack, entry_partner, entry_state
 
@@ -253,7 +253,7 @@ def contact_forces(
                 vol = bridge_volume_from_water(cp.water_content, ri, rj, cp.density_ratio, 1.0,
                                                nbridge_old[i], nbridge_old[j])
             # apart: only an existing bridge short of rupture keeps the pair
-            keep = gap < 0.0 or (bridged and gap <= rupture_distance(vol, cp.contact_angle))
+            keep = gap < 0.0 or (bridged and within_rupture(gap, vol, cp.contact_angle))
             if keep:
                 mj = mass[j]
                 if fixed[j] != 0:

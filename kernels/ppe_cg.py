@@ -340,3 +340,165 @@ def cg_record(it_cond: wp.array(dtype=wp.int32), sc: wp.array(dtype=float), tol:
     """The statistics of ``ppe.record_cg_device`` from this solver's scalars."""
     rel = tol * wp.sqrt(sc[3] / wp.max(sc[2], 1.0e-38))
     record_one(it_cond[0], rel, sc[3] <= sc[2], stats_i, stats_f)
+
+
+# ---- one launch per solve ----------------------------------------------------------------------------
+# The three launches of an iteration above cost ~11 us each on the seed scene's 13k rows (bench/NOTES.md):
+# latency, not bytes. ``cg_persistent`` runs the whole solve in one launch of at most one block per SM, so
+# that every block is resident at once, and replaces the launch boundaries by a grid barrier. The direction
+# update is folded into the product (q = K (z + beta p_old), each block writing its own rows of the new p
+# into the other half of the ping-pong buffer ``p2``), which leaves two barriers per iteration.
+
+_GRID_BARRIER = """
+#if defined(__CUDA_ARCH__)
+    __syncthreads();
+    if (nblocks > 1 && lane == 0) {
+        volatile int* vb = (volatile int*)bar.data;
+        const int gen = vb[1];
+        __threadfence();
+        if (atomicAdd((int*)bar.data, 1) == nblocks - 1) {
+            vb[0] = 0;
+            __threadfence();
+            atomicAdd((int*)bar.data + 1, 1);
+        } else {
+            while (vb[1] == gen) {}
+        }
+        __threadfence();
+    }
+    __syncthreads();
+#endif
+"""
+
+
+@wp.func_native(_GRID_BARRIER)
+def grid_barrier(bar: wp.array(dtype=wp.int32), nblocks: int, lane: int):
+    """Every thread of every block waits here until all ``nblocks`` blocks have arrived; writes made before
+    are visible after (the fence / atomic-counter / generation pattern of cooperative groups' grid sync).
+    ``bar`` = [arrivals, generation], arrivals 0 between barriers. Only valid when all blocks are resident
+    at once (the launch's block count at most the SM count). A no-op on the CPU, where one block runs."""
+    ...
+
+
+@wp.func
+def ell_row_direction(cols: wp.array2d(dtype=wp.int32), vals: wp.array2d(dtype=float),
+                      row_len: wp.array(dtype=wp.int32), diag: wp.array(dtype=float), z: wp.array(dtype=float),
+                      p2: wp.array2d(dtype=float), cur: int, beta: float, r: int):
+    """(K p)_r for the new direction p = z + beta p2[cur] formed on the fly (the same float ops as
+    ``cg_direction`` then ``ell_row``)."""
+    acc = diag[r] * (z[r] + beta * p2[cur, r])
+    for s in range(row_len[r]):
+        c = cols[s, r]
+        acc += vals[s, r] * (z[c] + beta * p2[cur, c])
+    return acc
+
+
+@wp.kernel
+def cg_persistent(
+    cols: wp.array2d(dtype=wp.int32),
+    vals: wp.array2d(dtype=float),
+    row_len: wp.array(dtype=wp.int32),
+    diag: wp.array(dtype=float),
+    inv_diag: wp.array(dtype=float),
+    b: wp.array(dtype=float),
+    x: wp.array(dtype=float),
+    n: int,
+    nblocks: int,
+    tol: float,
+    maxiter: int,
+    r: wp.array(dtype=float),
+    z: wp.array(dtype=float),
+    p2: wp.array2d(dtype=float),
+    q: wp.array(dtype=float),
+    part: wp.array2d(dtype=float),
+    bar: wp.array(dtype=wp.int32),
+    sc: wp.array(dtype=float),
+    it_cond: wp.array(dtype=wp.int32),
+):
+    """The whole Jacobi-CG of ``cg_start`` .. ``cg_direction`` (same stopping rule, same scalars out) in
+    one launch. Partials: [0..2] b.b, r.r, r.z of the start, [3] p.q, [1..2] r.z, r.r of each update; each
+    slot is rewritten only after a barrier that every reader of its last value has passed."""
+    blk, lane = wp.tid()
+    bd = wp.block_dim()
+    stride = nblocks * bd
+    bb = float(0.0)
+    rr = float(0.0)
+    rz = float(0.0)
+    row = blk * bd + lane
+    while row < n:
+        bi = b[row]
+        ri = bi - ell_row(cols, vals, row_len, diag, x, row)
+        zi = inv_diag[row] * ri
+        r[row] = ri
+        z[row] = zi
+        p2[0, row] = 0.0  # the first direction is z itself (beta = 0)
+        bb += bi * bi
+        rr += ri * ri
+        rz += ri * zi
+        row += stride
+    sbb = block_sum(bb)
+    srr = block_sum(rr)
+    srz = block_sum(rz)
+    if lane == 0:
+        part[0, blk] = sbb
+        part[1, blk] = srr
+        part[2, blk] = srz
+    grid_barrier(bar, nblocks, lane)
+    bb = grid_total(part, 0, nblocks, lane, bd)
+    rr = grid_total(part, 1, nblocks, lane, bd)
+    rz = grid_total(part, 2, nblocks, lane, bd)
+    atol_sq = tol * tol * bb
+    beta = float(0.0)
+    cur = int(0)
+    it = int(0)
+    while it < maxiter and rr > atol_sq:
+        nxt = 1 - cur
+        pq = float(0.0)
+        row = blk * bd + lane
+        while row < n:
+            qi = ell_row_direction(cols, vals, row_len, diag, z, p2, cur, beta, row)
+            pn = z[row] + beta * p2[cur, row]
+            p2[nxt, row] = pn
+            q[row] = qi
+            pq += pn * qi
+            row += stride
+        spq = block_sum(pq)
+        if lane == 0:
+            part[3, blk] = spq
+        grid_barrier(bar, nblocks, lane)
+        pq = grid_total(part, 3, nblocks, lane, bd)
+        alpha = float(0.0)
+        if pq > 0.0:
+            alpha = rz / pq
+        rzp = float(0.0)
+        rrp = float(0.0)
+        row = blk * bd + lane
+        while row < n:
+            x[row] = x[row] + alpha * p2[nxt, row]
+            ri = r[row] - alpha * q[row]
+            zi = inv_diag[row] * ri
+            r[row] = ri
+            z[row] = zi
+            rzp += ri * zi
+            rrp += ri * ri
+            row += stride
+        srz = block_sum(rzp)
+        srr = block_sum(rrp)
+        if lane == 0:
+            part[1, blk] = srz
+            part[2, blk] = srr
+        grid_barrier(bar, nblocks, lane)
+        rz_new = grid_total(part, 1, nblocks, lane, bd)
+        rr = grid_total(part, 2, nblocks, lane, bd)
+        beta = float(0.0)
+        if rz > 0.0:
+            beta = rz_new / rz
+        rz = rz_new
+        cur = nxt
+        it += 1
+    if blk == 0 and lane == 0:
+        sc[0] = rz
+        sc[1] = rz
+        sc[2] = atol_sq
+        sc[3] = rr
+        it_cond[0] = it
+        it_cond[1] = 0

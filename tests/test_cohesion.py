@@ -110,6 +110,10 @@ def test_zero_past_rupture_and_without_liquid():
     assert sc == pytest.approx((1 + th / 2) * v ** (1 / 3), rel=1e-6)
     f = cohesion.bridge_force(R, R, np.array([0.99 * sc, 1.01 * sc, 10 * sc]), v, th, GAMMA)
     assert f[0] > 0 and f[1] == 0 and f[2] == 0
+    for theta in (0.0, th):  # the tabulated path (theta <= 0.2) and the per-call solve: the same s_c, to 1e-4
+        sc = cohesion.rupture_distance(v, theta)
+        f = cohesion.bridge_force(R, R, np.array([0.9999 * sc, 1.0001 * sc]), v, theta, GAMMA)
+        assert f[0] > 0 and f[1] == 0, theta
     assert cohesion.bridge_force(R, R, 0.0, 0.0, th, GAMMA) == 0.0
 
 

@@ -110,7 +110,7 @@ def test_fused_cg_solves_as_warps_cg(monkeypatch):
 
     sc = _box_scene(["x-", "x+", "y-", "y+", "z-"], [0.06, 0.04, 0.05], [0.06, 0.04, 0.06], ppe_tolerance=1e-6)
     out, its = {}, {}
-    for impl in ("warp", "fused", "fused", "cgcg", "cgcg"):
+    for impl in ("warp", "fused", "fused", "cgcg", "cgcg", "persistent", "persistent"):
         monkeypatch.setattr(isph, "CG_IMPL", impl)
         s = _first_ppe(sc)
         assert s.cg_impl == impl
@@ -122,7 +122,7 @@ def test_fused_cg_solves_as_warps_cg(monkeypatch):
         out[impl], its[impl] = p, st["cg_iterations_max"]
     scale = np.abs(out["warp"]).max()
     assert scale > 0 and its["warp"] > 5
-    for impl in ("fused", "cgcg"):
+    for impl in ("fused", "cgcg", "persistent"):
         assert abs(its[impl] - its["warp"]) <= 1, impl
         assert np.abs(out[impl] - out["warp"]).max() < 1e-5 * scale, impl
 
@@ -134,7 +134,7 @@ def test_fused_cg_on_a_known_system_and_its_iteration_cap():
     from warp_sphdem.pcg import FusedCG
 
     for method in FusedCG.METHODS:
-        for blocks in (None, 3):
+        for blocks in ((None,) if method == "persistent" else (None, 3)):
             _known_system(FusedCG, method, blocks)
 
 

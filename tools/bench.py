@@ -332,11 +332,13 @@ def main(argv=None):
     ap.add_argument("--isph-modes", default="ell", help="PPE operators to time: ell, matrix_free, bsr")
     ap.add_argument("--coupled-variants", default="", help="also time: fullcheck (the DEM displacement test as "
                     "its own kernel every step), bd<N> (DEM kernels at N threads per block), warpcg (the PPE "
-                    "with warp.optim.linear.cg instead of warp_sphdem.pcg), cgcg (its Chronopoulos-Gear form), "
+                    "with warp.optim.linear.cg instead of warp_sphdem.pcg), cgcg (its Chronopoulos-Gear form), fusedcg / "
+                    "persistent (its three-launch / one-launch forms), "
                     "set:<key>=<value> (a scene override, e.g. set:soil.neighbor_skin=0.3)")
+    ap.add_argument("--coupled-skip-n20", action="store_true", help="leave out the N = 20 run of the coupled scene")
     ap.add_argument("--isph-tols", default="1e-6", help="CG tolerances to time (1e-6: the validation scenes')")
-    ap.add_argument("--isph-cg", default="fused", help="CG implementations to time: fused (warp_sphdem.pcg), warp "
-                    "(warp.optim.linear.cg)")
+    ap.add_argument("--isph-cg", default=None, help="CG implementations to time (default: the solver's default): "
+                    "fused, persistent, cgcg (warp_sphdem.pcg's forms), warp (warp.optim.linear.cg)")
     args = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()
@@ -376,7 +378,10 @@ def main(argv=None):
             from bench_isph import bench_isph
 
             for mode in args.isph_modes.split(","):
-                for tol, impl in ((float(t), c) for t in args.isph_tols.split(",") for c in args.isph_cg.split(",")):
+                from warp_sphdem import isph
+
+                cgs = (args.isph_cg or isph.CG_IMPL).split(",")
+                for tol, impl in ((float(t), c) for t in args.isph_tols.split(",") for c in cgs):
                     results += bench_isph(str(device), [s for s in sizes if s <= (4_000_000 if gpu else 10_000)],
                                           10 if gpu else 3, ppe_mode=mode, tol=tol, cg_impl=impl)
                     for r in results[-1:]:
@@ -389,29 +394,38 @@ def main(argv=None):
             res = "seed" if gpu else "ci"
             # the preset (10 DEM steps per contact time) and the default 20, same run; --coupled-variants
             # adds the step as it was before the fused displacement test and other DEM block sizes
-            runs = [("", (), None, "preset", "fused"),
-                    ("-N20", ("time.dem_steps_per_contact=20",), None, "N = 20", "fused")]
+            from warp_sphdem import isph
+
+            default_cg = isph.CG_IMPL
+            runs = [("", (), None, "preset", default_cg)]
+            if not args.coupled_skip_n20:
+                runs.append(("-N20", ("time.dem_steps_per_contact=20",), None, "N = 20", default_cg))
             for v in filter(None, args.coupled_variants.split(",")):
                 if v == "fullcheck":
                     runs.append(("-fullcheck", (), _full_check_every_step, "displacement test as its own kernel"
-                                 " every DEM step (before the fused test)", "fused"))
+                                 " every DEM step (before the fused test)", default_cg))
                 elif v == "warpcg":
                     runs.append(("-warpcg", (), None, "PPE solved by warp.optim.linear.cg (before the fused CG)",
                                  "warp"))
                 elif v == "cgcg":
                     runs.append(("-cgcg", (), None, "PPE solved by the Chronopoulos-Gear form of warp_sphdem.pcg "
                                  "(2 launches per iteration)", "cgcg"))
+                elif v == "fusedcg":
+                    runs.append(("-fusedcg", (), None, "PPE solved by warp_sphdem.pcg's standard form "
+                                 "(3 launches per iteration)", "fused"))
+                elif v == "persistent":
+                    runs.append(("-persistent", (), None, "PPE solved by warp_sphdem.pcg's one-launch form "
+                                 "(grid barrier)", "persistent"))
                 elif v.startswith("set:"):
                     key = v[4:]
                     name, _, value = key.partition("=")
-                    runs.append((f"-{name.split('.')[-1]}{value}", (key,), None, f"override {key}", "fused"))
+                    runs.append((f"-{name.split('.')[-1]}{value}", (key,), None, f"override {key}", default_cg))
                 elif v.startswith("bd"):
                     runs.append((f"-{v}", (), _dem_block_dim(int(v[2:])),
-                                 f"DEM kernels at {v[2:]} threads per block", "fused"))
+                                 f"DEM kernels at {v[2:]} threads per block", default_cg))
                 else:
                     raise SystemExit(f"--coupled-variants: unknown variant {v!r} (fullcheck, bd<N>, warpcg, cgcg, "
-                                     "set:<key>=<value>)")
-            from warp_sphdem import isph
+                                     "fusedcg, persistent, set:<key>=<value>)")
 
             for tag, ov, tweak, variant, cg_impl in runs:
                 saved, isph.CG_IMPL = isph.CG_IMPL, cg_impl

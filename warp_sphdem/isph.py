@@ -112,7 +112,7 @@ WALL_PASSES = 1  # PPE solves per step, each with wall pressures extrapolated fr
 PPE_MODES = ("ell", "matrix_free", "bsr")
 # fused / cgcg: warp_sphdem.pcg's standard (3 launches per iteration) and Chronopoulos-Gear (2) forms (ell mode
 # only); warp: warp.optim.linear.cg
-CG_IMPLS = ("fused", "cgcg", "warp")
+CG_IMPLS = ("fused", "cgcg", "persistent", "warp")
 CG_IMPL = "fused"  # see the module docstring; "warp" for the benchmark's comparison
 
 
@@ -293,7 +293,7 @@ class IsphSolver:
         self._fcg = self._cg = None
         if self.cg_impl != "warp":
             self._fcg = FusedCG(m, dev, self.tol, self.maxiter,
-                                method="cgcg" if self.cg_impl == "cgcg" else "standard")
+                                method={"fused": "standard"}.get(self.cg_impl, self.cg_impl))
         else:
             b, x, dinv = ((self.rhs_r, self.x_r, self.inv_diag_r) if self.ranked else
                           (self.rhs, p.fields["pressure"], self.inv_diag))

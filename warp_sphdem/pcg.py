@@ -18,7 +18,7 @@ BLOCK_DIM = 256
 
 
 class FusedCG:
-    METHODS = ("standard", "cgcg")
+    METHODS = ("standard", "cgcg", "persistent")
 
     def __init__(self, n: int, device, tol: float, maxiter: int, block_dim: int = BLOCK_DIM,
                  method: str = "standard", blocks: int | None = None):
@@ -32,21 +32,28 @@ class FusedCG:
         # tiles run one thread per block on the CPU; one block there walks all rows in order
         self.block_dim = int(block_dim) if dev.is_cuda else 1
         self.blocks = min((n + self.block_dim - 1) // self.block_dim, k.MAX_BLOCKS) if dev.is_cuda else 1
+        if method == "persistent" and dev.is_cuda:
+            # the grid barrier needs every block resident at once: at most one block per SM
+            self.blocks = min(self.blocks, int(dev.sm_count))
+        if blocks is not None and method == "persistent" and not dev.is_cuda and int(blocks) != 1:
+            raise ValueError("the persistent CG runs one block on the CPU (its grid barrier needs concurrent blocks)")
         if blocks is not None:
             # tests: several blocks on the CPU run in order, so a block reading a scalar that block 0 of the
             # same launch writes sees the new value there (a race a GPU may hide)
             self.blocks = int(blocks)
         self.r = wp.zeros(n, dtype=float, device=dev)
         self.z = wp.zeros(n, dtype=float, device=dev)
-        self.p = wp.zeros(n, dtype=float, device=dev)
+        self.p = wp.zeros((2, n) if method == "persistent" else n, dtype=float, device=dev)
         self.q = wp.zeros(n, dtype=float, device=dev)
         self.s = wp.zeros(n if method == "cgcg" else 1, dtype=float, device=dev)
-        self.part = wp.zeros((3, self.blocks), dtype=float, device=dev)
+        self.part = wp.zeros((4, self.blocks), dtype=float, device=dev)
+        self.bar = wp.zeros(2, dtype=wp.int32, device=dev)  # grid barrier: arrivals, generation (persistent)
         self.sc = wp.zeros(8, dtype=float, device=dev)
         self.it_cond = wp.zeros(3, dtype=wp.int32, device=dev)
 
     def device_bytes(self) -> int:
-        return sum(a.capacity for a in (self.r, self.z, self.p, self.q, self.s, self.part, self.sc, self.it_cond))
+        return sum(a.capacity for a in (self.r, self.z, self.p, self.q, self.s, self.part, self.sc, self.it_cond,
+                                        self.bar))
 
     def _tiled(self, kernel, inputs, blocks=None):
         wp.launch_tiled(kernel, dim=[self.blocks if blocks is None else blocks], inputs=inputs,
@@ -54,6 +61,10 @@ class FusedCG:
 
     def solve(self, cols, vals, row_len, diag, inv_diag, b, x):
         n, g = self.n, self.blocks
+        if self.method == "persistent":
+            self._tiled(k.cg_persistent, [cols, vals, row_len, diag, inv_diag, b, x, n, g, self.tol, self.maxiter,
+                                          self.r, self.z, self.p, self.q, self.part, self.bar, self.sc, self.it_cond])
+            return
         self._tiled(k.cg_start, [cols, vals, row_len, diag, inv_diag, b, x, n, g, self.r, self.z, self.p, self.part])
         self._tiled(k.cg_start_finish, [self.part, g, self.tol, self.maxiter, self.sc, self.it_cond], blocks=1)
         if self.method == "cgcg":
