@@ -370,24 +370,11 @@ def _cap_lerp(a: wp.array(dtype=float), k: int, wr: float, fs: float):
 
 
 @wp.func
-def bridge_force_tabulated(bt: BridgeTable, r1: float, r2: float, gap: float, volume: float,
-                           surface_tension: float):
-    """The force of :func:`liquid_bridge_force` (N, kappa not applied) at the table's contact angle
-    ``bt.theta``, by trilinear interpolation of the per-scene table (see the comment above
-    ``TABLE_NX``); the same rupture rule (0 past s_c, exact), the same clamp to attraction. Falls back to
-    the per-call solve where the pair lies outside the table."""
-    if volume <= 0.0 or r1 <= 0.0 or r2 <= 0.0 or surface_tension <= 0.0:
-        return 0.0
-    if not within_rupture(gap, volume, bt.theta):
-        return 0.0
-    ra = wp.min(r1, r2)
-    rr = wp.max(r1, r2) / ra
-    v = volume / (ra * ra * ra)
-    lnv = wp.log(v)
-    fy = (lnv - TABLE_LNV0) / TABLE_DLNV
-    fr = (rr - 1.0) / TABLE_DR
-    if bt.planes < 2 or fy < 0.0 or fy > float(TABLE_NY - 1) or fr > float(bt.planes - 1):
-        return liquid_bridge_force(r1, r2, gap, volume, bt.theta, surface_tension)
+def _table_force(bt: BridgeTable, ra: float, rr: float, gap: float, v: float, lnv: float):
+    """F / (gamma R1) by trilinear interpolation at (gap, v = V / R1^3, rr = R2 / R1), inputs held to the
+    table's range."""
+    fy = wp.clamp((lnv - TABLE_LNV0) / TABLE_DLNV, 0.0, float(TABLE_NY - 1))
+    fr = wp.clamp((rr - 1.0) / TABLE_DR, 0.0, float(bt.planes - 1))
     k = wp.min(int(fr), bt.planes - 2)
     wr = fr - float(k)
     s = wp.max(gap, 0.0) / ra
@@ -411,7 +398,52 @@ def bridge_force_tabulated(bt: BridgeTable, r1: float, r2: float, gap: float, vo
             c10 = bt.force[b2] + wx * (bt.force[b2 + 1] - bt.force[b2])
             c11 = bt.force[b2 + TABLE_NX] + wx * (bt.force[b2 + TABLE_NX + 1] - bt.force[b2 + TABLE_NX])
             f = f + wr * (c10 + wy * (c11 - c10) - f)
-    return wp.max(f, 0.0) * surface_tension * ra
+    return wp.max(f, 0.0)
+
+
+@wp.func
+def in_table(bt: BridgeTable, rr: float, lnv: float):
+    """Whether a bridge of ln(V / R1^3) = ``lnv`` between radii of ratio ``rr`` lies inside the table."""
+    fy = (lnv - TABLE_LNV0) / TABLE_DLNV
+    fr = (rr - 1.0) / TABLE_DR
+    return bt.planes >= 2 and fy >= 0.0 and fy <= float(TABLE_NY - 1) and fr <= float(bt.planes - 1)
+
+
+@wp.func
+def bridge_force_tabulated(bt: BridgeTable, r1: float, r2: float, gap: float, volume: float,
+                           surface_tension: float):
+    """The force of :func:`liquid_bridge_force` (N, kappa not applied) at the table's contact angle
+    ``bt.theta``, by trilinear interpolation of the per-scene table (see the comment above
+    ``TABLE_NX``); the same rupture rule (0 past s_c, exact), the same clamp to attraction. Falls back to
+    the per-call solve where the pair lies outside the table."""
+    if volume <= 0.0 or r1 <= 0.0 or r2 <= 0.0 or surface_tension <= 0.0:
+        return 0.0
+    if not within_rupture(gap, volume, bt.theta):
+        return 0.0
+    ra = wp.min(r1, r2)
+    rr = wp.max(r1, r2) / ra
+    v = volume / (ra * ra * ra)
+    lnv = wp.log(v)
+    if not in_table(bt, rr, lnv):
+        return liquid_bridge_force(r1, r2, gap, volume, bt.theta, surface_tension)
+    return _table_force(bt, ra, rr, gap, v, lnv) * surface_tension * ra
+
+
+@wp.func
+def bridge_force_table_only(bt: BridgeTable, r1: float, r2: float, gap: float, volume: float,
+                            surface_tension: float):
+    """:func:`bridge_force_tabulated` without the per-call solve: for scenes whose every bridge lies inside
+    the table (the host checks the scene's range of V / R1^3 and R2 / R1: ``warp_sphdem.dem``), so that the
+    DEM contact kernel does not carry the solve's code and registers. Inputs outside are held to the
+    table's edge."""
+    if volume <= 0.0 or r1 <= 0.0 or r2 <= 0.0 or surface_tension <= 0.0:
+        return 0.0
+    if not within_rupture(gap, volume, bt.theta):
+        return 0.0
+    ra = wp.min(r1, r2)
+    rr = wp.max(r1, r2) / ra
+    v = volume / (ra * ra * ra)
+    return _table_force(bt, ra, rr, gap, v, wp.log(v)) * surface_tension * ra
 
 
 @wp.func

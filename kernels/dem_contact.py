@@ -51,7 +51,8 @@ import warp as wp
 # forward only: no adjoints are needed, and they triple the CPU compile time
 wp.set_module_options({"enable_backward": False})
 
-from .cohesion import BridgeTable, bridge_force_tabulated, bridge_volume_from_water, rupture_distance, within_rupture
+from .cohesion import (BridgeTable, bridge_force_table_only, bridge_force_tabulated, bridge_volume_from_water,
+                       rupture_distance, within_rupture)
 from .guard import Boundary, face_open, in_outlet, outlet_is_open
 from .dem_neighbors import entry_pack, entry_partner, entry_state
 
@@ -171,225 +172,242 @@ def saturation_factor(saturation: float, saturated_factor: float):
     return 1.0 - saturation * (1.0 - saturated_factor)
 
 
-@wp.kernel
-def contact_forces(
-    bnd: Boundary,
-    cp: ContactParams,
-    bt: BridgeTable,  # per-scene toroid table (cohesion only; kernels.cohesion)
-    order: wp.array(dtype=wp.int32),  # particle at each list position (cell order of the last build)
-    count: wp.array(dtype=wp.int32),  # valid entries per position
-    entry: wp.array(dtype=wp.int32),  # 4 j + state, at s * stride + t (kernels.dem_neighbors)
-    xi_h: wp.array(dtype=wp.vec3),  # m, tangential spring per entry (state SLOT_CONTACT only)
-    bvol: wp.array(dtype=float),  # m^3, bridge volume of the cached force (cohesion only)
-    bforce: wp.array(dtype=float),  # N, cached toroid force (kappa and saturation not applied)
-    stride: int,
-    wall_mask: wp.array(dtype=wp.int32),  # bit w: wall w (faces 0..5, cylinders 6..) in contact last step
-    wall_xi: wp.array(dtype=wp.vec3),  # m, tangential spring of wall w at w * stride + i
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    omega: wp.array(dtype=wp.vec3),
-    radius: wp.array(dtype=float),
-    mass: wp.array(dtype=float),
-    active: wp.array(dtype=wp.int32),
-    fixed: wp.array(dtype=wp.int32),
-    saturation: wp.array(dtype=float),
-    cyl_a: wp.array(dtype=wp.vec4),  # cx, cy (m), radius (m), friction
-    cyl_b: wp.array(dtype=wp.vec4),  # base (m), height (m), lift_start (s), lift_speed (m/s)
-    n_cyl: int,
-    time: wp.array(dtype=wp.float64),  # s, time at the start of this step
-    dt: float,
-    nbridge_old: wp.array(dtype=wp.int32),
-    nbridge_new: wp.array(dtype=wp.int32),
-    force: wp.array(dtype=wp.vec3),
-    torque: wp.array(dtype=wp.vec3),
-    roll: wp.array(dtype=float),
-):
-    t = wp.tid()
-    i = order[t]
-    cnt = count[t]
-    if active[i] == 0 or fixed[i] != 0:
-        # no history for a particle that does not move (its partners keep theirs)
+_CONTACT_KERNELS = {}
+
+
+def contact_forces_kernel(table_only: bool = False, fast_math: bool = False):
+    """The contact kernel (cached per variant). ``table_only``: bridges from
+    :func:`~warp_sphdem.kernels.cohesion.bridge_force_table_only`, without the per-call toroid solve compiled
+    in (for scenes whose bridges all lie inside the table: the host decides, ``warp_sphdem.dem``); else
+    ``bridge_force_tabulated``, which falls back to the solve outside the table. ``fast_math``: the
+    module option of that name (approximate division and square root; benchmarks only)."""
+    key = (bool(table_only), bool(fast_math))
+    if key in _CONTACT_KERNELS:
+        return _CONTACT_KERNELS[key]
+    bridge_force = bridge_force_table_only if table_only else bridge_force_tabulated
+
+    @wp.kernel(enable_backward=False, module="unique", module_options={"fast_math": fast_math})
+    def contact_forces(
+        bnd: Boundary,
+        cp: ContactParams,
+        bt: BridgeTable,  # per-scene toroid table (cohesion only; kernels.cohesion)
+        order: wp.array(dtype=wp.int32),  # particle at each list position (cell order of the last build)
+        count: wp.array(dtype=wp.int32),  # valid entries per position
+        entry: wp.array(dtype=wp.int32),  # 4 j + state, at s * stride + t (kernels.dem_neighbors)
+        xi_h: wp.array(dtype=wp.vec3),  # m, tangential spring per entry (state SLOT_CONTACT only)
+        bvol: wp.array(dtype=float),  # m^3, bridge volume of the cached force (cohesion only)
+        bforce: wp.array(dtype=float),  # N, cached toroid force (kappa and saturation not applied)
+        stride: int,
+        wall_mask: wp.array(dtype=wp.int32),  # bit w: wall w (faces 0..5, cylinders 6..) in contact last step
+        wall_xi: wp.array(dtype=wp.vec3),  # m, tangential spring of wall w at w * stride + i
+        x: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        omega: wp.array(dtype=wp.vec3),
+        radius: wp.array(dtype=float),
+        mass: wp.array(dtype=float),
+        active: wp.array(dtype=wp.int32),
+        fixed: wp.array(dtype=wp.int32),
+        saturation: wp.array(dtype=float),
+        cyl_a: wp.array(dtype=wp.vec4),  # cx, cy (m), radius (m), friction
+        cyl_b: wp.array(dtype=wp.vec4),  # base (m), height (m), lift_start (s), lift_speed (m/s)
+        n_cyl: int,
+        time: wp.array(dtype=wp.float64),  # s, time at the start of this step
+        dt: float,
+        nbridge_old: wp.array(dtype=wp.int32),
+        nbridge_new: wp.array(dtype=wp.int32),
+        force: wp.array(dtype=wp.vec3),
+        torque: wp.array(dtype=wp.vec3),
+        roll: wp.array(dtype=float),
+    ):
+        t = wp.tid()
+        i = order[t]
+        cnt = count[t]
+        if active[i] == 0 or fixed[i] != 0:
+            # no history for a particle that does not move (its partners keep theirs)
+            for s in range(cnt):
+                k = s * stride + t
+                e = entry[k]
+                if entry_state(e) != 0:
+                    entry[k] = entry_pack(entry_partner(e), 0)
+            wall_mask[i] = 0
+            force[i] = wp.vec3(0.0)
+            torque[i] = wp.vec3(0.0)
+            roll[i] = 0.0
+            nbridge_new[i] = 0
+            return
+        xi_ = x[i]
+        vi = v[i]
+        wi = omega[i]
+        ri = radius[i]
+        mi = mass[i]
+        kn = cp.k_n
+        kt = cp.kt_ratio * kn
+        f = wp.vec3(0.0)
+        tq = wp.vec3(0.0)
+        mroll = float(0.0)
+        nbr = int(0)
+        fi_sat = saturation_factor(saturation[i], cp.saturated_factor)
+
         for s in range(cnt):
             k = s * stride + t
             e = entry[k]
-            if entry_state(e) != 0:
-                entry[k] = entry_pack(entry_partner(e), 0)
-        wall_mask[i] = 0
-        force[i] = wp.vec3(0.0)
-        torque[i] = wp.vec3(0.0)
-        roll[i] = 0.0
-        nbridge_new[i] = 0
-        return
-    xi_ = x[i]
-    vi = v[i]
-    wi = omega[i]
-    ri = radius[i]
-    mi = mass[i]
-    kn = cp.k_n
-    kt = cp.kt_ratio * kn
-    f = wp.vec3(0.0)
-    tq = wp.vec3(0.0)
-    mroll = float(0.0)
-    nbr = int(0)
-    fi_sat = saturation_factor(saturation[i], cp.saturated_factor)
-
-    for s in range(cnt):
-        k = s * stride + t
-        e = entry[k]
-        j = entry_partner(e)
-        state = entry_state(e)
-        d = x[j] - xi_
-        rj = radius[j]
-        dist2 = wp.dot(d, d)
-        lim = ri + rj + cp.bridge_search
-        new_state = int(0)
-        if dist2 < lim * lim and dist2 != 0.0:
-            dist = wp.sqrt(dist2)
-            n = d / dist
-            gap = dist - (ri + rj)
-            bridged = cp.cohesion != 0 and (state != 0 or gap < 0.0)
-            vol = float(0.0)
-            if bridged:
-                vol = bridge_volume_from_water(cp.water_content, ri, rj, cp.density_ratio, 1.0,
-                                               nbridge_old[i], nbridge_old[j])
-            # apart: only an existing bridge short of rupture keeps the pair
-            keep = gap < 0.0 or (bridged and within_rupture(gap, vol, cp.contact_angle))
-            if keep:
-                mj = mass[j]
-                if fixed[j] != 0:
-                    mj = 0.0
-                meff = effective_mass(mi, mj)
+            j = entry_partner(e)
+            state = entry_state(e)
+            d = x[j] - xi_
+            rj = radius[j]
+            dist2 = wp.dot(d, d)
+            lim = ri + rj + cp.bridge_search
+            new_state = int(0)
+            if dist2 < lim * lim and dist2 != 0.0:
+                dist = wp.sqrt(dist2)
+                n = d / dist
+                gap = dist - (ri + rj)
+                bridged = cp.cohesion != 0 and (state != 0 or gap < 0.0)
+                vol = float(0.0)
                 if bridged:
-                    fb = float(0.0)
-                    cached = False
-                    if gap < 0.0 and state == SLOT_CONTACT:
-                        if bvol[k] == vol:
-                            fb = bforce[k]
-                            cached = True
-                    if not cached:
-                        fb = bridge_force_tabulated(bt, ri, rj, gap, vol, cp.surface_tension)
-                        bvol[k] = vol
-                        bforce[k] = fb
-                    fs = 0.5 * (fi_sat + saturation_factor(saturation[j], cp.saturated_factor))
-                    f += n * (cp.kappa * fs * fb)
-                    nbr += 1
-                if gap < 0.0:
-                    overlap = -gap
-                    xi = wp.vec3(0.0)
-                    if state == SLOT_CONTACT:
-                        xi = xi_h[k]
-                    vrel = vi - v[j] + wp.cross(wi * ri + omega[j] * rj, n)
-                    vn = wp.dot(vrel, n)
-                    vt = vrel - n * vn
-                    eta = damping_coefficient(cp.ln_e, kn, meff)
-                    vn_d = onset_approach_speed(vn, overlap, dt, wp.where(state != SLOT_CONTACT, 1, 0))
-                    fn = normal_force(kn, eta, overlap, vn_d)
-                    f -= n * fn
-                    ft, xi = tangential_spring(rotate_history(xi, n), vt, kt,
-                                               eta * wp.sqrt(cp.kt_ratio), wp.max(fn, 0.0), cp.mu, dt)
-                    f += ft
-                    tq += wp.cross(n * ri, ft)
-                    if cp.rolling > 0.0:
-                        mroll += rolling_moment(cp.rolling, ri, overlap * rj / (ri + rj), fn)
-                    xi_h[k] = xi
-                    new_state = SLOT_CONTACT
-                else:
-                    new_state = SLOT_BRIDGE
-        if new_state != state:
-            entry[k] = entry_pack(j, new_state)
+                    vol = bridge_volume_from_water(cp.water_content, ri, rj, cp.density_ratio, 1.0,
+                                                   nbridge_old[i], nbridge_old[j])
+                # apart: only an existing bridge short of rupture keeps the pair
+                keep = gap < 0.0 or (bridged and within_rupture(gap, vol, cp.contact_angle))
+                if keep:
+                    mj = mass[j]
+                    if fixed[j] != 0:
+                        mj = 0.0
+                    meff = effective_mass(mi, mj)
+                    if bridged:
+                        fb = float(0.0)
+                        cached = False
+                        if gap < 0.0 and state == SLOT_CONTACT:
+                            if bvol[k] == vol:
+                                fb = bforce[k]
+                                cached = True
+                        if not cached:
+                            fb = bridge_force(bt, ri, rj, gap, vol, cp.surface_tension)
+                            bvol[k] = vol
+                            bforce[k] = fb
+                        fs = 0.5 * (fi_sat + saturation_factor(saturation[j], cp.saturated_factor))
+                        f += n * (cp.kappa * fs * fb)
+                        nbr += 1
+                    if gap < 0.0:
+                        overlap = -gap
+                        xi = wp.vec3(0.0)
+                        if state == SLOT_CONTACT:
+                            xi = xi_h[k]
+                        vrel = vi - v[j] + wp.cross(wi * ri + omega[j] * rj, n)
+                        vn = wp.dot(vrel, n)
+                        vt = vrel - n * vn
+                        eta = damping_coefficient(cp.ln_e, kn, meff)
+                        vn_d = onset_approach_speed(vn, overlap, dt, wp.where(state != SLOT_CONTACT, 1, 0))
+                        fn = normal_force(kn, eta, overlap, vn_d)
+                        f -= n * fn
+                        ft, xi = tangential_spring(rotate_history(xi, n), vt, kt,
+                                                   eta * wp.sqrt(cp.kt_ratio), wp.max(fn, 0.0), cp.mu, dt)
+                        f += ft
+                        tq += wp.cross(n * ri, ft)
+                        if cp.rolling > 0.0:
+                            mroll += rolling_moment(cp.rolling, ri, overlap * rj / (ri + rj), fn)
+                        xi_h[k] = xi
+                        new_state = SLOT_CONTACT
+                    else:
+                        new_state = SLOT_BRIDGE
+            if new_state != state:
+                entry[k] = entry_pack(j, new_state)
 
-    # box faces: the plane of face f at lo[a] (f even) or hi[a] (f odd); normal n points into the wall
-    mask_old = wall_mask[i]
-    mask = int(0)
-    ln_w = cp.ln_e_wall
-    eta_w = damping_coefficient(ln_w, kn, mi)
-    for fc in range(6):
-        if face_open(bnd, fc):
-            continue
-        a = fc // 2
-        n = wp.vec3(0.0)
-        dist = float(0.0)
-        if fc % 2 == 0:
-            n[a] = -1.0
-            dist = xi_[a] - bnd.lo[a]
-        else:
-            n[a] = 1.0
-            dist = bnd.hi[a] - xi_[a]
-        if dist >= ri:
-            continue
-        if fc == 4 and outlet_is_open(bnd) and (dist < 0.0 or in_outlet(bnd, xi_, 0.0)):
-            # over the opening, or already below the floor plane and leaving through it
-            continue
-        had = (mask_old >> fc) & 1
-        kw = fc * stride + i
-        xi = wp.vec3(0.0)
-        if had != 0:
-            xi = wall_xi[kw]
-        overlap = ri - dist
-        vrel = vi + wp.cross(wi * ri, n)
-        vn = wp.dot(vrel, n)
-        vt = vrel - n * vn
-        fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, 1 - had))
-        f -= n * fn
-        ft, xi = tangential_spring(rotate_history(xi, n), vt, kt, eta_w * wp.sqrt(cp.kt_ratio),
-                                   wp.max(fn, 0.0), cp.mu_wall, dt)
-        f += ft
-        tq += wp.cross(n * ri, ft)
-        if cp.rolling > 0.0:
-            mroll += rolling_moment(cp.rolling, ri, overlap, fn)
-        wall_xi[kw] = xi
-        mask = mask | (1 << fc)
+        # box faces: the plane of face f at lo[a] (f even) or hi[a] (f odd); normal n points into the wall
+        mask_old = wall_mask[i]
+        mask = int(0)
+        ln_w = cp.ln_e_wall
+        eta_w = damping_coefficient(ln_w, kn, mi)
+        for fc in range(6):
+            if face_open(bnd, fc):
+                continue
+            a = fc // 2
+            n = wp.vec3(0.0)
+            dist = float(0.0)
+            if fc % 2 == 0:
+                n[a] = -1.0
+                dist = xi_[a] - bnd.lo[a]
+            else:
+                n[a] = 1.0
+                dist = bnd.hi[a] - xi_[a]
+            if dist >= ri:
+                continue
+            if fc == 4 and outlet_is_open(bnd) and (dist < 0.0 or in_outlet(bnd, xi_, 0.0)):
+                # over the opening, or already below the floor plane and leaving through it
+                continue
+            had = (mask_old >> fc) & 1
+            kw = fc * stride + i
+            xi = wp.vec3(0.0)
+            if had != 0:
+                xi = wall_xi[kw]
+            overlap = ri - dist
+            vrel = vi + wp.cross(wi * ri, n)
+            vn = wp.dot(vrel, n)
+            vt = vrel - n * vn
+            fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, 1 - had))
+            f -= n * fn
+            ft, xi = tangential_spring(rotate_history(xi, n), vt, kt, eta_w * wp.sqrt(cp.kt_ratio),
+                                       wp.max(fn, 0.0), cp.mu_wall, dt)
+            f += ft
+            tq += wp.cross(n * ri, ft)
+            if cp.rolling > 0.0:
+                mroll += rolling_moment(cp.rolling, ri, overlap, fn)
+            wall_xi[kw] = xi
+            mask = mask | (1 << fc)
 
-    # vertical cylinders, two-sided: contact with the wall sheet at radius R while the centre is within
-    # its current height span
-    tm = float(time[0])
-    for ic in range(n_cyl):
-        ca = cyl_a[ic]
-        cb = cyl_b[ic]
-        lift = wp.max(tm - cb[2], 0.0) * cb[3]
-        zb = cb[0] + lift
-        if xi_[2] < zb or xi_[2] > zb + cb[1]:
-            continue
-        hx = xi_[0] - ca[0]
-        hy = xi_[1] - ca[1]
-        rho = wp.sqrt(hx * hx + hy * hy)
-        if rho <= 0.0:
-            continue
-        n = wp.vec3(hx / rho, hy / rho, 0.0)
-        dist = ca[2] - rho
-        if dist < 0.0:
-            n = -n
-            dist = -dist
-        if dist >= ri:
-            continue
-        w = WALL_FACES + ic
-        had = (mask_old >> w) & 1
-        kw = w * stride + i
-        xi = wp.vec3(0.0)
-        if had != 0:
-            xi = wall_xi[kw]
-        overlap = ri - dist
-        vwall = wp.vec3(0.0, 0.0, wp.where(tm > cb[2], cb[3], 0.0))
-        vrel = vi - vwall + wp.cross(wi * ri, n)
-        vn = wp.dot(vrel, n)
-        vt = vrel - n * vn
-        fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, 1 - had))
-        f -= n * fn
-        ft, xi = tangential_spring(rotate_history(xi, n), vt, kt, eta_w * wp.sqrt(cp.kt_ratio),
-                                   wp.max(fn, 0.0), ca[3], dt)
-        f += ft
-        tq += wp.cross(n * ri, ft)
-        if cp.rolling > 0.0:
-            mroll += rolling_moment(cp.rolling, ri, overlap, fn)
-        wall_xi[kw] = xi
-        mask = mask | (1 << w)
+        # vertical cylinders, two-sided: contact with the wall sheet at radius R while the centre is within
+        # its current height span
+        tm = float(time[0])
+        for ic in range(n_cyl):
+            ca = cyl_a[ic]
+            cb = cyl_b[ic]
+            lift = wp.max(tm - cb[2], 0.0) * cb[3]
+            zb = cb[0] + lift
+            if xi_[2] < zb or xi_[2] > zb + cb[1]:
+                continue
+            hx = xi_[0] - ca[0]
+            hy = xi_[1] - ca[1]
+            rho = wp.sqrt(hx * hx + hy * hy)
+            if rho <= 0.0:
+                continue
+            n = wp.vec3(hx / rho, hy / rho, 0.0)
+            dist = ca[2] - rho
+            if dist < 0.0:
+                n = -n
+                dist = -dist
+            if dist >= ri:
+                continue
+            w = WALL_FACES + ic
+            had = (mask_old >> w) & 1
+            kw = w * stride + i
+            xi = wp.vec3(0.0)
+            if had != 0:
+                xi = wall_xi[kw]
+            overlap = ri - dist
+            vwall = wp.vec3(0.0, 0.0, wp.where(tm > cb[2], cb[3], 0.0))
+            vrel = vi - vwall + wp.cross(wi * ri, n)
+            vn = wp.dot(vrel, n)
+            vt = vrel - n * vn
+            fn = normal_force(kn, eta_w, overlap, onset_approach_speed(vn, overlap, dt, 1 - had))
+            f -= n * fn
+            ft, xi = tangential_spring(rotate_history(xi, n), vt, kt, eta_w * wp.sqrt(cp.kt_ratio),
+                                       wp.max(fn, 0.0), ca[3], dt)
+            f += ft
+            tq += wp.cross(n * ri, ft)
+            if cp.rolling > 0.0:
+                mroll += rolling_moment(cp.rolling, ri, overlap, fn)
+            wall_xi[kw] = xi
+            mask = mask | (1 << w)
 
-    if mask != mask_old:
-        wall_mask[i] = mask
-    force[i] = f
-    torque[i] = tq
-    roll[i] = mroll
-    nbridge_new[i] = nbr
+        if mask != mask_old:
+            wall_mask[i] = mask
+        force[i] = f
+        torque[i] = tq
+        roll[i] = mroll
+        nbridge_new[i] = nbr
+
+    _CONTACT_KERNELS[key] = contact_forces
+    return contact_forces
 
 
 @wp.kernel

@@ -262,3 +262,35 @@ def test_sinking_reach_tells_a_spreading_crater_from_a_localised_one():
     # the settling frame before the opening (reach ~0.135 m) is left out of the largest reach
     assert 0.08 < r["sinking_reach_max_m"] < 0.10
 
+
+
+def test_table_only_contact_kernel_where_the_table_covers_the_scene(monkeypatch):
+    """The DEM step compiles the contact kernel without the per-call toroid solve exactly where every
+    bridge of the scene lies inside the bridge table (Table 1's wet sand), not for theta > 0.2 rad (no
+    table) nor for a water content below the table's smallest volume; there it moves the grains bitwise
+    as the kernel with the solve does."""
+    from warp_sphdem import dem as dem_mod
+    from warp_sphdem.kernels import dem_contact as dc
+
+    table = dc.contact_forces_kernel(table_only=True)
+    solve = dc.contact_forces_kernel(table_only=False)
+    assert table is not solve and table.module is not solve.module
+    rng = np.random.default_rng(3)
+    pts = [[(i - 1.5) * 0.99 * D, (j - 0.5) * 0.99 * D, R + k * 0.99 * D] for i in range(4) for j in range(2)
+           for k in range(3)]
+    pts = (np.asarray(pts) + rng.normal(0.0, 0.02 * D, (len(pts), 3))).tolist()
+
+    def run(table_only, soil=None):
+        monkeypatch.setattr(dem_mod, "CONTACT_TABLE_ONLY", table_only)
+        sim = make([points(pts)], soil=soil, gravity=(0.0, 0.0, -9.81), walls=["z-"])
+        for _ in range(40):
+            sim.step()
+        return sim.solvers["soil"].contact_kernel, sim.soil.x.numpy().copy()
+
+    k_auto, x_auto = run(None)
+    k_solve, x_solve = run(False)
+    assert k_auto is table and k_solve is solve
+    assert np.array_equal(x_auto, x_solve) and not np.array_equal(x_auto, np.asarray(pts, np.float32))
+    assert run(None, {"contact_angle": 0.4})[0] is solve
+    assert run(None, {"water_content": 1e-6})[0] is solve
+    assert run(None, {"water_content": 0.08, "diameter_spread": 0.3})[0] is table

@@ -277,6 +277,16 @@ def _full_check_every_step(sim):
     soil.step = lambda dt, full_check=True: step(dt, True)
 
 
+def _contact_kernel(table_only=None, fast_math=False):
+    def tweak(sim):
+        from warp_sphdem.kernels import dem_contact as dc
+
+        soil = sim.solvers["soil"]
+        cur = next(k for k, v in dc._CONTACT_KERNELS.items() if v is soil.contact_kernel)
+        soil.contact_kernel = dc.contact_forces_kernel(cur[0] if table_only is None else table_only, fast_math)
+    return tweak
+
+
 def _dem_block_dim(n: int):
     def tweak(sim):
         sim.solvers["soil"].block_dim = n
@@ -333,7 +343,8 @@ def main(argv=None):
     ap.add_argument("--coupled-variants", default="", help="also time: fullcheck (the DEM displacement test as "
                     "its own kernel every step), bd<N> (DEM kernels at N threads per block), warpcg (the PPE "
                     "with warp.optim.linear.cg instead of warp_sphdem.pcg), cgcg (its Chronopoulos-Gear form), fusedcg / "
-                    "persistent (its three-launch / one-launch forms), "
+                    "persistent (its three-launch / one-launch forms), contactsolve (the contact kernel with the "
+                    "toroid solve compiled in), fastmath (the contact kernel with fast_math), "
                     "set:<key>=<value> (a scene override, e.g. set:soil.neighbor_skin=0.3)")
     ap.add_argument("--coupled-skip-n20", action="store_true", help="leave out the N = 20 run of the coupled scene")
     ap.add_argument("--isph-tols", default="1e-6", help="CG tolerances to time (1e-6: the validation scenes')")
@@ -416,6 +427,12 @@ def main(argv=None):
                 elif v == "persistent":
                     runs.append(("-persistent", (), None, "PPE solved by warp_sphdem.pcg's one-launch form "
                                  "(grid barrier)", "persistent"))
+                elif v == "contactsolve":
+                    runs.append(("-contactsolve", (), _contact_kernel(table_only=False), "contact kernel with the "
+                                 "per-call toroid solve compiled in (before the table-only kernel)", default_cg))
+                elif v == "fastmath":
+                    runs.append(("-fastmath", (), _contact_kernel(fast_math=True), "contact kernel compiled with "
+                                 "fast_math", default_cg))
                 elif v.startswith("set:"):
                     key = v[4:]
                     name, _, value = key.partition("=")
@@ -425,7 +442,7 @@ def main(argv=None):
                                  f"DEM kernels at {v[2:]} threads per block", default_cg))
                 else:
                     raise SystemExit(f"--coupled-variants: unknown variant {v!r} (fullcheck, bd<N>, warpcg, cgcg, "
-                                     "fusedcg, persistent, set:<key>=<value>)")
+                                     "fusedcg, persistent, contactsolve, fastmath, set:<key>=<value>)")
 
             for tag, ov, tweak, variant, cg_impl in runs:
                 saved, isph.CG_IMPL = isph.CG_IMPL, cg_impl

@@ -62,6 +62,24 @@ def bridge_table(contact_angle: float, radius_ratio_max: float = 1.0, *, device=
     return bt
 
 
+def table_covers(bt, water_content: float, density_ratio: float, radius_ratio_max: float, max_bridges: int) -> bool:
+    """Whether every bridge a scene can form lies inside table ``bt``, so that the DEM step may use the
+    table alone (``kernels.cohesion.bridge_force_table_only``): its contact angle tabulated, radius ratios
+    up to ``radius_ratio_max`` in its planes, and V / R1^3 of the sharing rule of
+    ``kernels.cohesion.bridge_volume_from_water`` inside its range for 1 to ``max_bridges`` bridges a
+    particle (the neighbour-list capacity) and radius ratios 1 to ``radius_ratio_max``:
+    v = w (rho_s / rho_w) (2 pi / 3) (1 / n_a + rr^3 / n_b)."""
+    if bt.planes < 2 or radius_ratio_max > 1.0 + float(_k.TABLE_DR) * (bt.planes - 1):
+        return False
+    c = max(float(water_content), 0.0) * float(density_ratio) * (2.0 / 3.0) * math.pi
+    v_min = c * 2.0 / max(int(max_bridges), 1)
+    v_max = c * (1.0 + float(radius_ratio_max) ** 3)
+    lo = math.exp(float(_k.TABLE_LNV0))
+    hi = math.exp(float(_k.TABLE_LNV0) + (int(_k.TABLE_NY) - 1) * float(_k.TABLE_DLNV))
+    # a margin of 1e-3 in ln v for the float32 volume the kernel forms
+    return v_min >= lo * 1.001 and v_max <= hi / 1.001
+
+
 def empty_bridge_table(device=None):
     """A table with no nodes (``planes`` 0): every call solves; for dry scenes (never read)."""
     bt = _k.BridgeTable()

@@ -54,6 +54,12 @@ from .kernels import dem_integrate as di
 from .kernels import dem_neighbors as dn
 from .kernels import neighbors as nk
 
+# contact kernel variant: None picks the table-only bridge force where the scene's bridges all lie inside
+# the bridge table (warp_sphdem.cohesion.table_covers), True / False force it (benchmarks); fast_math for
+# the benchmark's comparison only
+CONTACT_TABLE_ONLY = None
+CONTACT_FAST_MATH = False
+
 __all__ = ["DemSolver", "ContactOverflow"]
 
 
@@ -127,6 +133,11 @@ class DemSolver:
         r_min = float(r.min())
         self.bridge_table = (_coh.bridge_table(soil.contact_angle, self.r_max / r_min, device=dev)
                              if mods.cohesion else _coh.empty_bridge_table(dev))
+        table_only = CONTACT_TABLE_ONLY
+        if table_only is None:
+            table_only = not mods.cohesion or _coh.table_covers(self.bridge_table, soil.water_content,
+                                                                 cp.density_ratio, self.r_max / r_min, C)
+        self.contact_kernel = dc.contact_forces_kernel(table_only=table_only, fast_math=CONTACT_FAST_MATH)
 
         cyl = dom.cylinders
         a = [[c.center[0], c.center[1], c.radius, c.friction] for c in cyl] or [[0.0, 0.0, 1.0, 0.0]]
@@ -213,7 +224,7 @@ class DemSolver:
                       inputs=[p.x, p.active, self.x_build, half_skin2, self.rebuild_flag],
                       device=self.device)
         wp.capture_if(self.rebuild_flag, on_true=self._build_list)
-        wp.launch(dc.contact_forces, dim=p.count,
+        wp.launch(self.contact_kernel, dim=p.count,
                   inputs=[self.sim.boundary, self.params, self.bridge_table, self.order, self.count[0], self.entry[0], self.xi_h[0],
                           self.bvol[0], self.bforce[0], self.stride, self.wall_mask, self.wall_xi,
                           p.x, p.v, self.omega, p.radius, p.mass, p.active, p.fixed, p.saturation,
