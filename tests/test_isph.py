@@ -138,6 +138,46 @@ def test_fused_cg_on_a_known_system_and_its_iteration_cap():
             _known_system(FusedCG, method, blocks)
 
 
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="the grid barrier: needs a GPU")
+def test_persistent_cg_on_cuda_matches_the_three_launch_form():
+    """The one-launch CG on a GPU, its blocks capped at the SM count (several rows a thread, the grid
+    barrier between phases), against the three-launch form on a 2-D Dirichlet Laplacian: the same
+    iterations and x to round-off; and run again, bitwise the same."""
+    from warp_sphdem.pcg import FusedCG
+
+    m = 220  # 48,400 rows: more than 132 SMs x 256 threads
+    n = m * m
+    idx = np.arange(n).reshape(m, m)
+    cols = np.zeros((4, n), np.int32)
+    vals = np.zeros((4, n), np.float32)
+    row_len = np.zeros(n, np.int32)
+    for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        src = idx[max(0, -di):m - max(0, di), max(0, -dj):m - max(0, dj)].ravel()
+        dst = idx[max(0, di):m - max(0, -di), max(0, dj):m - max(0, -dj)].ravel()
+        cols[row_len[src], src] = dst
+        vals[row_len[src], src] = -1.0
+        row_len[src] += 1
+    rng = np.random.default_rng(0)
+    b = rng.normal(size=n).astype(np.float32)
+    dev = "cuda:0"
+    A = [wp.array(a, device=dev) for a in (cols, vals, row_len, np.full(n, 4.0, np.float32),
+                                            np.full(n, 0.25, np.float32), b)]
+    res = {}
+    for method in ("standard", "persistent", "persistent"):
+        cg = FusedCG(n, dev, 1e-6, 2000, method=method)
+        if method == "persistent":
+            assert 1 < cg.blocks <= wp.get_device(dev).sm_count and cg.blocks * cg.block_dim < n
+        x = wp.zeros(n, dtype=float, device=dev)
+        cg.solve(*A, x)
+        it, xs = cg.iterations(), x.numpy()
+        if method in res:
+            assert it == res[method][0] and np.array_equal(xs, res[method][1])
+        res[method] = (it, xs)
+    (i_s, x_s), (i_p, x_p) = res["standard"], res["persistent"]
+    assert 50 < i_s < 2000 and abs(i_p - i_s) <= 1
+    assert np.abs(x_p - x_s).max() <= 1e-4 * np.abs(x_s).max()
+
+
 def _known_system(FusedCG, method, blocks):
     """``blocks`` = 3 on the CPU runs the blocks one after another: a scalar that block 0 rewrites while the
     other blocks of the same launch still read it would differ there (the race a GPU hides by chance)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import hashlib
 import json
 import sys
 import time
@@ -252,6 +253,12 @@ def bench_scene(device, scene: str, resolution: str, sim_time: float, name: str 
     _sync(device)
     wall = time.perf_counter() - t0
     trip = sim.check_guard()
+    # the state after the timed steps: variants that must not change the result (stream overlap, kernel
+    # variants) give the same digest where the run is deterministic
+    h = hashlib.sha1()
+    for p in sim.phases.values():
+        if p.count:
+            h.update(p.x.numpy()[: p.count].tobytes())
     water = sim.solvers.get("water")
     cg_it = None
     if water is not None and hasattr(water, "stats"):
@@ -266,6 +273,8 @@ def bench_scene(device, scene: str, resolution: str, sim_time: float, name: str 
                 sim_seconds_per_wall_second=n * sim.dt / wall, particle_steps_per_s=particles * n / wall,
                 bytes_per_particle=sim.device_bytes() / max(particles, 1), stage_share=shares,
                 build_s=t_build, diverged=trip is not None, cg_iterations_mean=cg_it, variant=variant,
+                cg_impl=getattr(water, "cg_impl", None),
+                overlap=bool(getattr(sim.solvers.get("coupling"), "overlap", False)), state_digest=h.hexdigest(),
                 bytes_per_particle_step_est=bytes_step / max(particles, 1),
                 roofline_bytes_per_s=bytes_step * n / wall, roofline_fraction=None,
                 **({"kernel_ms_per_step": kernels} if kernels else {}))
@@ -343,7 +352,8 @@ def main(argv=None):
     ap.add_argument("--coupled-variants", default="", help="also time: fullcheck (the DEM displacement test as "
                     "its own kernel every step), bd<N> (DEM kernels at N threads per block), warpcg (the PPE "
                     "with warp.optim.linear.cg instead of warp_sphdem.pcg), cgcg (its Chronopoulos-Gear form), fusedcg / "
-                    "persistent (its three-launch / one-launch forms), contactsolve (the contact kernel with the "
+                    "persistent (its three-launch / one-launch forms), overlap / nooverlap (the water step on a second "
+                    "stream beside the DEM sub-steps, persistent CG / in sequence), contactsolve (the contact kernel with the "
                     "toroid solve compiled in), fastmath (the contact kernel with fast_math), "
                     "set:<key>=<value> (a scene override, e.g. set:soil.neighbor_skin=0.3)")
     ap.add_argument("--coupled-skip-n20", action="store_true", help="leave out the N = 20 run of the coupled scene")
@@ -405,9 +415,10 @@ def main(argv=None):
             res = "seed" if gpu else "ci"
             # the preset (10 DEM steps per contact time) and the default 20, same run; --coupled-variants
             # adds the step as it was before the fused displacement test and other DEM block sizes
-            from warp_sphdem import isph
+            from warp_sphdem import coupling, isph
 
-            default_cg = isph.CG_IMPL
+            # "<cg_impl>[+overlap]": the PPE solver, and whether the water step runs beside the DEM sub-steps
+            default_cg = isph.CG_IMPL + ("+overlap" if coupling.OVERLAP else "")
             runs = [("", (), None, "preset", default_cg)]
             if not args.coupled_skip_n20:
                 runs.append(("-N20", ("time.dem_steps_per_contact=20",), None, "N = 20", default_cg))
@@ -427,6 +438,12 @@ def main(argv=None):
                 elif v == "persistent":
                     runs.append(("-persistent", (), None, "PPE solved by warp_sphdem.pcg's one-launch form "
                                  "(grid barrier)", "persistent"))
+                elif v == "overlap":
+                    runs.append(("-overlap", (), None, "water step on a second stream beside the DEM sub-steps "
+                                 "(persistent CG)", "persistent+overlap"))
+                elif v == "nooverlap":
+                    runs.append(("-nooverlap", (), None, "water step and DEM sub-steps in sequence",
+                                 default_cg.split("+")[0]))
                 elif v == "contactsolve":
                     runs.append(("-contactsolve", (), _contact_kernel(table_only=False), "contact kernel with the "
                                  "per-call toroid solve compiled in (before the table-only kernel)", default_cg))
@@ -442,16 +459,18 @@ def main(argv=None):
                                  f"DEM kernels at {v[2:]} threads per block", default_cg))
                 else:
                     raise SystemExit(f"--coupled-variants: unknown variant {v!r} (fullcheck, bd<N>, warpcg, cgcg, "
-                                     "fusedcg, persistent, contactsolve, fastmath, set:<key>=<value>)")
+                                     "fusedcg, persistent, overlap, nooverlap, contactsolve, fastmath, set:<key>=<value>)")
 
             for tag, ov, tweak, variant, cg_impl in runs:
-                saved, isph.CG_IMPL = isph.CG_IMPL, cg_impl
+                impl, _, flag = cg_impl.partition("+")
+                saved = isph.CG_IMPL, coupling.OVERLAP
+                isph.CG_IMPL, coupling.OVERLAP = impl, flag == "overlap"
                 try:
                     results.append(bench_scene(device, "ground-collapse", res, 0.2 if gpu else 0.01,
                                                name=f"coupled-ground-collapse-{res}{tag}", overrides=ov,
                                                tweak=tweak, variant=variant, profile_kernels=(tag == "")))
                 finally:
-                    isph.CG_IMPL = saved
+                    isph.CG_IMPL, coupling.OVERLAP = saved
                 r = results[-1]
                 print(f"  {r['name']}: {r['sim_seconds_per_wall_second']:.3f} sim s / wall s "
                       f"({1.0 / r['sim_seconds_per_wall_second']:.1f} wall s per sim s), "

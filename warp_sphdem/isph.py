@@ -300,6 +300,8 @@ class IsphSolver:
             A = LinearOperator(shape=(m, m), dtype=wp.float32, device=dev, matvec=self._matvec)
             self._cg = cg(A, b, x, tol=self.tol, atol=0.0, maxiter=self.maxiter, M=aslinearoperator(dinv),
                           check_every=self._check_every, use_cuda_graph=self.ppe_mode != "bsr", run=False)
+        # no conditional graph node in the step (coupling.OVERLAP may run it on a second stream)
+        self.cg_stream_safe = self._fcg is not None and self._fcg.method == "persistent"
         self.h_water = self._water_height()
         self._graph = None
         self._graph_dt = None
