@@ -7,8 +7,10 @@ One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no
 2. predictor: particle density, free-surface flags, eddy viscosity, v* (eq. 16);
 3. PPE: assemble eq. 19 (Laplacian eq. 14, relaxation alpha = ``water.relaxation``), solve with
    Jacobi-preconditioned conjugate gradients (:class:`~warp_sphdem.pcg.FusedCG`, three launches per
-   iteration; ``cg_impl="warp"``: ``warp.optim.linear.cg`` with its ``"diag"`` preconditioner, the same
-   iteration and stopping rule), tolerance ``water.ppe_tolerance`` relative to |b|, at most ``water.ppe_max_iterations`` iterations; iterations and final residual are
+   iteration; ``cg_impl="persistent"``: the same iteration in one launch with a grid barrier, for small
+   systems where launch latency dominates, CPU-measured only so far (bench/NOTES.md), not the default;
+   ``cg_impl="warp"``: ``warp.optim.linear.cg`` with its ``"diag"`` preconditioner, the same iteration and
+   stopping rule), tolerance ``water.ppe_tolerance`` relative to |b|, at most ``water.ppe_max_iterations`` iterations; iterations and final residual are
    accumulated in device arrays that :meth:`IsphSolver.stats` reads;
 4. corrector: eq. 17 and the position update x += dt v / eps.
 
@@ -110,8 +112,8 @@ CORRECTION_DET_MIN = 0.05  # det B_i below which grad P stays uncorrected (a hal
 PPE_MODE = "ell"  # see the module docstring
 WALL_PASSES = 1  # PPE solves per step, each with wall pressures extrapolated from the last P (docstring)
 PPE_MODES = ("ell", "matrix_free", "bsr")
-# fused / cgcg: warp_sphdem.pcg's standard (3 launches per iteration) and Chronopoulos-Gear (2) forms (ell mode
-# only); warp: warp.optim.linear.cg
+# fused / cgcg / persistent: warp_sphdem.pcg's standard (3 launches per iteration), Chronopoulos-Gear (2) and
+# one-launch (grid barrier) forms (ell mode only); warp: warp.optim.linear.cg
 CG_IMPLS = ("fused", "cgcg", "persistent", "warp")
 CG_IMPL = "fused"  # see the module docstring; "warp" for the benchmark's comparison
 

@@ -7,7 +7,10 @@ no host read on CUDA (``wp.capture_while`` on the device-side condition), so it 
 the ISPH step's graph. ``record(stats_i, stats_f)`` accumulates the iteration statistics on the device.
 It replaces ``warp.optim.linear.cg`` because it is faster where it matters, measured in the same run
 (``tools/bench.py --coupled-variants warpcg``, bench/NOTES.md); ``IsphSolver(cg_impl="warp")`` keeps
-Warp's solver for that comparison.
+Warp's solver for that comparison. ``method``: ``"standard"`` (three launches per iteration, the default),
+``"cgcg"`` (Chronopoulos & Gear 1989, two launches) or ``"persistent"`` (one launch per solve, at most one
+block per SM so that a grid barrier can stand in for the launch boundaries; for small systems, where an
+iteration costs launch latency rather than bytes).
 """
 
 import warp as wp
