@@ -30,7 +30,10 @@ separate reaction: fluid and grains together feel -grad P per bulk volume.
 
 import warp as wp
 
-wp.set_module_options({"enable_backward": False})  # forward only: halves compile time
+from . import GRID_LOOP_MAX_UNROLL
+
+# forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
+wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
 
 from .closures import drag_coefficient_per_solid, inertial_coefficient, particle_drag
 from .guard import Boundary, face_open, in_outlet

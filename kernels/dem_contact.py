@@ -46,6 +46,8 @@ vertical cylinders (``schema.CylinderWall``) that move up at ``lift_speed`` from
 have infinite mass (``m_eff = m_i``) and their own friction and restitution.
 """
 
+import inspect
+
 import warp as wp
 
 # forward only: no adjoints are needed, and they triple the CPU compile time
@@ -173,20 +175,25 @@ def saturation_factor(saturation: float, saturated_factor: float):
 
 
 _CONTACT_KERNELS = {}
+_HAS_MAXNREG = "cuda_max_registers" in inspect.signature(wp.kernel).parameters
 
 
-def contact_forces_kernel(table_only: bool = False, fast_math: bool = False):
+def contact_forces_kernel(table_only: bool = False, fast_math: bool = False, max_registers: int | None = None):
     """The contact kernel (cached per variant). ``table_only``: bridges from
     :func:`~warp_sphdem.kernels.cohesion.bridge_force_table_only`, without the per-call toroid solve compiled
     in (for scenes whose bridges all lie inside the table: the host decides, ``warp_sphdem.dem``); else
     ``bridge_force_tabulated``, which falls back to the solve outside the table. ``fast_math``: the
-    module option of that name (approximate division and square root; benchmarks only)."""
-    key = (bool(table_only), bool(fast_math))
+    module option of that name (approximate division and square root; benchmarks only). ``max_registers``:
+    CUDA ``__maxnreg__`` for the kernel (``cuda_max_registers`` of Warp >= 1.20; ignored where the installed
+    Warp lacks it), trading spills for occupancy."""
+    key = (bool(table_only), bool(fast_math), max_registers if _HAS_MAXNREG else None)
     if key in _CONTACT_KERNELS:
         return _CONTACT_KERNELS[key]
     bridge_force = bridge_force_table_only if table_only else bridge_force_tabulated
 
-    @wp.kernel(enable_backward=False, module="unique", module_options={"fast_math": fast_math})
+    reg = {"cuda_max_registers": int(max_registers)} if max_registers and _HAS_MAXNREG else {}
+
+    @wp.kernel(enable_backward=False, module="unique", module_options={"fast_math": fast_math}, **reg)
     def contact_forces(
         bnd: Boundary,
         cp: ContactParams,

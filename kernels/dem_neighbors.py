@@ -28,7 +28,10 @@ buffers the contact kernel sees never change and a CUDA graph can replay any num
 
 import warp as wp
 
-wp.set_module_options({"enable_backward": False})
+from . import GRID_LOOP_MAX_UNROLL
+
+# forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
+wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
 
 from .neighbors import Grid, grid_cell, grid_row_range
 

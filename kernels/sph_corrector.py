@@ -11,7 +11,10 @@ the pairwise mirror P_i + :func:`wall_pressure_offset`; that is what holds the w
 
 import warp as wp
 
-wp.set_module_options({"enable_backward": False})  # forward only: halves compile time
+from . import GRID_LOOP_MAX_UNROLL
+
+# forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
+wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
 
 from .guard import Boundary, face_open, in_outlet
 from .neighbors import Grid, grid_cell, grid_cell_id

@@ -16,7 +16,10 @@ particle i (``wall_mass_seen``: i's apparent density on the wall lattice).
 
 import warp as wp
 
-wp.set_module_options({"enable_backward": False})  # forward only: halves compile time
+from . import GRID_LOOP_MAX_UNROLL
+
+# forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
+wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
 
 from .neighbors import Grid, grid_cell, grid_cell_id
 from .sph_kernel import (SphParams, bspline_w, effective_viscosity, grad_w, inertial_coefficient,

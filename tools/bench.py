@@ -238,8 +238,16 @@ def bench_scene(device, scene: str, resolution: str, sim_time: float, name: str 
     t_build = time.perf_counter()
     sim = Simulation(sc, str(device), log=lambda m: None)
     t_build = time.perf_counter() - t_build
-    if tweak is not None:
-        tweak(sim)
+    # a tweak may return a function that undoes what it changed beyond this simulation (module options)
+    restore = tweak(sim) if tweak is not None else None
+    try:
+        return _bench_scene_run(sim, sc, device, scene, resolution, sim_time, name, t_build, variant, profile_kernels)
+    finally:
+        if callable(restore):
+            restore()
+
+
+def _bench_scene_run(sim, sc, device, scene, resolution, sim_time, name, t_build, variant, profile_kernels):
     chunk = max(2, min(sc.time.guard_interval, int(round(sc.time.output_interval / sim.dt))))
     chunk -= chunk % 2
     sim.advance(chunk)  # compile and capture
@@ -286,13 +294,34 @@ def _full_check_every_step(sim):
     soil.step = lambda dt, full_check=True: step(dt, True)
 
 
-def _contact_kernel(table_only=None, fast_math=False):
+def _contact_kernel(table_only=None, fast_math=False, max_registers=None):
     def tweak(sim):
         from warp_sphdem.kernels import dem_contact as dc
 
         soil = sim.solvers["soil"]
         cur = next(k for k, v in dc._CONTACT_KERNELS.items() if v is soil.contact_kernel)
-        soil.contact_kernel = dc.contact_forces_kernel(cur[0] if table_only is None else table_only, fast_math)
+        soil.contact_kernel = dc.contact_forces_kernel(cur[0] if table_only is None else table_only, fast_math,
+                                                       max_registers)
+    return tweak
+
+
+def _grid_loop_unroll(n: int):
+    """The neighbour-cell sweeps compiled with max_unroll n (kernels.GRID_LOOP_MAX_UNROLL is the default)."""
+    def tweak(sim):
+        import importlib
+
+        from warp_sphdem import kernels
+
+        mods = [wp.get_module(importlib.import_module(f"warp_sphdem.kernels.{m}").__name__)
+                for m in kernels.GRID_LOOP_MODULES]
+
+        def set_unroll(value):
+            for m in mods:
+                m.options["max_unroll"] = value
+                m.unload()  # rehash and rebuild at the next launch, before the run's graphs are captured
+
+        set_unroll(n)
+        return lambda: set_unroll(kernels.GRID_LOOP_MAX_UNROLL)
     return tweak
 
 
@@ -354,7 +383,9 @@ def main(argv=None):
                     "with warp.optim.linear.cg instead of warp_sphdem.pcg), cgcg (its Chronopoulos-Gear form), fusedcg / "
                     "persistent (its three-launch / one-launch forms), overlap / nooverlap (the water step on a second "
                     "stream beside the DEM sub-steps, persistent CG / in sequence), contactsolve (the contact kernel with the "
-                    "toroid solve compiled in), fastmath (the contact kernel with fast_math), "
+                    "toroid solve compiled in), fastmath (the contact kernel with fast_math), maxreg<N> (the contact "
+                    "kernel under a __maxnreg__ cap of N registers, Warp >= 1.20), unroll<N> (the neighbour-cell sweeps "
+                    "compiled with max_unroll N; 16 is Warp's default), "
                     "set:<key>=<value> (a scene override, e.g. set:soil.neighbor_skin=0.3)")
     ap.add_argument("--coupled-skip-n20", action="store_true", help="leave out the N = 20 run of the coupled scene")
     ap.add_argument("--isph-tols", default="1e-6", help="CG tolerances to time (1e-6: the validation scenes')")
@@ -454,12 +485,24 @@ def main(argv=None):
                     key = v[4:]
                     name, _, value = key.partition("=")
                     runs.append((f"-{name.split('.')[-1]}{value}", (key,), None, f"override {key}", default_cg))
+                elif v.startswith("unroll"):
+                    runs.append((f"-{v}", (), _grid_loop_unroll(int(v[6:])), f"neighbour-cell sweeps compiled with "
+                                 f"max_unroll {v[6:]} (16: Warp's default, the code before)", default_cg))
+                elif v.startswith("maxreg"):
+                    from warp_sphdem.kernels import dem_contact
+
+                    if not dem_contact._HAS_MAXNREG:
+                        print(f"  {v}: skipped, Warp {wp.__version__} has no cuda_max_registers (1.20 has)")
+                        continue
+                    runs.append((f"-{v}", (), _contact_kernel(max_registers=int(v[6:])), f"contact kernel capped at "
+                                 f"{v[6:]} registers a thread (__maxnreg__; tools/kernel_resources.py)", default_cg))
                 elif v.startswith("bd"):
                     runs.append((f"-{v}", (), _dem_block_dim(int(v[2:])),
                                  f"DEM kernels at {v[2:]} threads per block", default_cg))
                 else:
                     raise SystemExit(f"--coupled-variants: unknown variant {v!r} (fullcheck, bd<N>, warpcg, cgcg, "
-                                     "fusedcg, persistent, overlap, nooverlap, contactsolve, fastmath, set:<key>=<value>)")
+                                     "fusedcg, persistent, overlap, nooverlap, contactsolve, fastmath, maxreg<N>, unroll<N>, "
+                                     "set:<key>=<value>)")
 
             for tag, ov, tweak, variant, cg_impl in runs:
                 impl, _, flag = cg_impl.partition("+")
