@@ -1,6 +1,7 @@
 """tools/kernel_resources.py reads registers and spill frames from an ahead-of-time cubin (no GPU needed)."""
 
 import importlib.util
+import inspect
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ _spec = importlib.util.spec_from_file_location(
 kr = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(kr)
 
-_HAS_MAXNREG = "cuda_max_registers" in __import__("inspect").signature(wp.kernel).parameters
+_HAS_MAXNREG = "cuda_max_registers" in inspect.signature(wp.kernel).parameters
 
 
 @wp.kernel(module="unique")
