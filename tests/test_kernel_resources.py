@@ -1,18 +1,17 @@
 """tools/kernel_resources.py reads registers and spill frames from an ahead-of-time cubin (no GPU needed)."""
 
 import importlib.util
-import inspect
 from pathlib import Path
 
 import pytest
 import warp as wp
 
+from warp_sphdem.kernels.dem_contact import _HAS_MAXNREG
+
 _spec = importlib.util.spec_from_file_location(
     "kernel_resources", Path(__file__).resolve().parents[1] / "tools" / "kernel_resources.py")
 kr = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(kr)
-
-_HAS_MAXNREG = "cuda_max_registers" in inspect.signature(wp.kernel).parameters
 
 
 @wp.kernel(module="unique")

@@ -263,10 +263,7 @@ def _bench_scene_run(sim, sc, device, scene, resolution, sim_time, name, t_build
     trip = sim.check_guard()
     # the state after the timed steps: variants that must not change the result (stream overlap, kernel
     # variants) give the same digest where the run is deterministic
-    h = hashlib.sha1()
-    for p in sim.phases.values():
-        if p.count:
-            h.update(p.x.numpy()[: p.count].tobytes())
+    digest = state_digest(sim)
     water = sim.solvers.get("water")
     cg_it = None
     if water is not None and hasattr(water, "stats"):
@@ -282,7 +279,7 @@ def _bench_scene_run(sim, sc, device, scene, resolution, sim_time, name, t_build
                 bytes_per_particle=sim.device_bytes() / max(particles, 1), stage_share=shares,
                 build_s=t_build, diverged=trip is not None, cg_iterations_mean=cg_it, variant=variant,
                 cg_impl=getattr(water, "cg_impl", None),
-                overlap=bool(getattr(sim.solvers.get("coupling"), "overlap", False)), state_digest=h.hexdigest(),
+                overlap=bool(getattr(sim.solvers.get("coupling"), "overlap", False)), state_digest=digest,
                 bytes_per_particle_step_est=bytes_step / max(particles, 1),
                 roofline_bytes_per_s=bytes_step * n / wall, roofline_fraction=None,
                 **({"kernel_ms_per_step": kernels} if kernels else {}))
@@ -305,23 +302,34 @@ def _contact_kernel(table_only=None, fast_math=False, max_registers=None):
     return tweak
 
 
-def _grid_loop_unroll(n: int):
-    """The neighbour-cell sweeps compiled with max_unroll n (kernels.GRID_LOOP_MAX_UNROLL is the default)."""
-    def tweak(sim):
-        import importlib
+def state_digest(sim) -> str:
+    """sha1 of every phase's positions: variants that must not change the result compare equal."""
+    h = hashlib.sha1()
+    for p in sim.phases.values():
+        if p.count:
+            h.update(p.x.numpy()[: p.count].tobytes())
+    return h.hexdigest()
 
+
+def set_grid_loop_unroll(value: int) -> None:
+    """Compile the neighbour-cell sweep modules (kernels.GRID_LOOP_MODULES) with max_unroll ``value`` from
+    their next launch on (kernels.GRID_LOOP_MAX_UNROLL is the default; 16 is Warp's)."""
+    import importlib
+
+    from warp_sphdem import kernels
+
+    for name in kernels.GRID_LOOP_MODULES:
+        m = wp.get_module(importlib.import_module(f"warp_sphdem.kernels.{name}").__name__)
+        m.options["max_unroll"] = value
+        m.unload()  # rehash and rebuild at the next launch, before a run's graphs are captured
+
+
+def _grid_loop_unroll(n: int):
+    def tweak(sim):
         from warp_sphdem import kernels
 
-        mods = [wp.get_module(importlib.import_module(f"warp_sphdem.kernels.{m}").__name__)
-                for m in kernels.GRID_LOOP_MODULES]
-
-        def set_unroll(value):
-            for m in mods:
-                m.options["max_unroll"] = value
-                m.unload()  # rehash and rebuild at the next launch, before the run's graphs are captured
-
-        set_unroll(n)
-        return lambda: set_unroll(kernels.GRID_LOOP_MAX_UNROLL)
+        set_grid_loop_unroll(n)
+        return lambda: set_grid_loop_unroll(kernels.GRID_LOOP_MAX_UNROLL)
     return tweak
 
 

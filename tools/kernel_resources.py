@@ -132,12 +132,12 @@ def main(argv=None) -> int:
     import warp_sphdem.kernels as pkg
     from warp_sphdem.kernels import dem_contact as dc
 
-    targets = []
-    for info in pkgutil.iter_modules(pkg.__path__):
-        mod = importlib.import_module(f"warp_sphdem.kernels.{info.name}")
-        if args.grid_loop_unroll is not None and info.name in pkg.GRID_LOOP_MODULES:
-            wp.get_module(mod.__name__).options["max_unroll"] = args.grid_loop_unroll
-        targets.append((info.name, mod))
+    if args.grid_loop_unroll is not None:
+        from bench import set_grid_loop_unroll
+
+        set_grid_loop_unroll(args.grid_loop_unroll)
+    targets = [(info.name, importlib.import_module(f"warp_sphdem.kernels.{info.name}"))
+               for info in pkgutil.iter_modules(pkg.__path__)]
     unroll = pkg.GRID_LOOP_MAX_UNROLL if args.grid_loop_unroll is None else args.grid_loop_unroll
     caps = [None] + [int(c) for c in filter(None, args.contact_caps.split(","))]
     for table_only in (True, False):
@@ -156,7 +156,7 @@ def main(argv=None) -> int:
                 continue
             for path in paths:
                 for sym, res in sorted(cubin_resources(path).items()):
-                    if label.startswith("dem_contact[") is False and "contact_forces_kernel__locals__" in sym:
+                    if not label.startswith("dem_contact[") and "contact_forces_kernel__locals__" in sym:
                         continue  # the closure kernels are listed under their variant labels
                     rows.append(dict(module=label, kernel=_short(sym), **res,
                                      **occupancy(res["registers"], res["shared_bytes"], args.block_dim, args.arch)))

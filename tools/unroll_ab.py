@@ -12,8 +12,6 @@ reported, with the state digest of each form (the same operations in the same or
 from __future__ import annotations
 
 import argparse
-import hashlib
-import importlib
 import time
 
 
@@ -29,17 +27,10 @@ def main(argv=None) -> int:
     import warp as wp
 
     wp.config.quiet = True
+    from bench import set_grid_loop_unroll as set_unroll, state_digest
     from warp_sphdem import kernels
     from warp_sphdem.scenes import load_scene
     from warp_sphdem.simulation import Simulation
-
-    mods = [wp.get_module(importlib.import_module(f"warp_sphdem.kernels.{m}").__name__)
-            for m in kernels.GRID_LOOP_MODULES]
-
-    def set_unroll(value):
-        for m in mods:
-            m.options["max_unroll"] = value
-            m.unload()
 
     forms = (16, kernels.GRID_LOOP_MAX_UNROLL)
     for scene in filter(None, args.scenes.split(",")):
@@ -57,11 +48,7 @@ def main(argv=None) -> int:
                 sim.advance(args.steps)
                 wp.synchronize_device(args.device)
                 times[u].append(time.perf_counter() - t0)
-                h = hashlib.sha1()
-                for p in sim.phases.values():
-                    if p.count:
-                        h.update(p.x.numpy()[: p.count].tobytes())
-                digest[u] = h.hexdigest()[:12]
+                digest[u] = state_digest(sim)[:12]
         set_unroll(kernels.GRID_LOOP_MAX_UNROLL)
         for u in forms:
             print(f"{scene} {args.resolution}: max_unroll {u:>2}: {args.steps} steps in "
