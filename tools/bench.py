@@ -278,7 +278,7 @@ def _bench_scene_run(sim, sc, device, scene, resolution, sim_time, name, t_build
                 sim_seconds_per_wall_second=n * sim.dt / wall, particle_steps_per_s=particles * n / wall,
                 bytes_per_particle=sim.device_bytes() / max(particles, 1), stage_share=shares,
                 build_s=t_build, diverged=trip is not None, cg_iterations_mean=cg_it, variant=variant,
-                cg_impl=getattr(water, "cg_impl", None),
+                cg_impl=getattr(water, "cg_impl", None), ppe_preconditioner=getattr(water, "preconditioner", None),
                 overlap=bool(getattr(sim.solvers.get("coupling"), "overlap", False)), state_digest=digest,
                 bytes_per_particle_step_est=bytes_step / max(particles, 1),
                 roofline_bytes_per_s=bytes_step * n / wall, roofline_fraction=None,
@@ -386,7 +386,7 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "bench"))
     ap.add_argument("--tag", default=None, help="file name stem (default <device>-<date>)")
     ap.add_argument("--isph-modes", default="ell", help="PPE operators to time: ell, matrix_free, bsr")
-    ap.add_argument("--coupled-variants", default="", help="also time: fullcheck (the DEM displacement test as "
+    ap.add_argument("--coupled-variants", default="", help="also time: jacobi (the PPE with Jacobi-CG instead of the multigrid preconditioner), fullcheck (the DEM displacement test as "
                     "its own kernel every step), bd<N> (DEM kernels at N threads per block), warpcg (the PPE "
                     "with warp.optim.linear.cg instead of warp_sphdem.pcg), cgcg (its Chronopoulos-Gear form), fusedcg / "
                     "persistent (its three-launch / one-launch forms), overlap / nooverlap (the water step on a second "
@@ -397,7 +397,8 @@ def main(argv=None):
                     "set:<key>=<value> (a scene override, e.g. set:soil.neighbor_skin=0.3)")
     ap.add_argument("--coupled-skip-n20", action="store_true", help="leave out the N = 20 run of the coupled scene")
     ap.add_argument("--isph-tols", default="1e-6", help="CG tolerances to time (1e-6: the validation scenes')")
-    ap.add_argument("--isph-cg", default=None, help="CG implementations to time (default: the solver's default): "
+    ap.add_argument("--isph-cg", default=None, help="CG implementations to time (default: the solver's default): multigrid (Warp's CG with the "
+                    "multigrid V-cycle), "
                     "fused, persistent, cgcg (warp_sphdem.pcg's forms), warp (warp.optim.linear.cg)")
     args = ap.parse_args(argv)
     wp.config.quiet = True
@@ -440,7 +441,7 @@ def main(argv=None):
             for mode in args.isph_modes.split(","):
                 from warp_sphdem import isph
 
-                cgs = (args.isph_cg or isph.CG_IMPL).split(",")
+                cgs = (args.isph_cg or "multigrid").split(",")
                 for tol, impl in ((float(t), c) for t in args.isph_tols.split(",") for c in cgs):
                     results += bench_isph(str(device), [s for s in sizes if s <= (4_000_000 if gpu else 10_000)],
                                           10 if gpu else 3, ppe_mode=mode, tol=tol, cg_impl=impl)
@@ -457,12 +458,17 @@ def main(argv=None):
             from warp_sphdem import coupling, isph
 
             # "<cg_impl>[+overlap]": the PPE solver, and whether the water step runs beside the DEM sub-steps
-            default_cg = isph.CG_IMPL + ("+overlap" if coupling.OVERLAP else "")
+            # "multigrid": the scene's default PPE (CG with the multigrid V-cycle); a CG form's name means
+            # that form with the Jacobi preconditioner built in (the code before the multigrid)
+            default_cg = "multigrid" + ("+overlap" if coupling.OVERLAP else "")
             runs = [("", (), None, "preset", default_cg)]
             if not args.coupled_skip_n20:
                 runs.append(("-N20", ("time.dem_steps_per_contact=20",), None, "N = 20", default_cg))
             for v in filter(None, args.coupled_variants.split(",")):
-                if v == "fullcheck":
+                if v == "jacobi":
+                    runs.append(("-jacobi", (), None, "PPE solved by Jacobi-CG (fused, 3 launches per iteration; "
+                                 "before the multigrid preconditioner)", "fused"))
+                elif v == "fullcheck":
                     runs.append(("-fullcheck", (), _full_check_every_step, "displacement test as its own kernel"
                                  " every DEM step (before the fused test)", default_cg))
                 elif v == "warpcg":
@@ -508,20 +514,21 @@ def main(argv=None):
                     runs.append((f"-{v}", (), _dem_block_dim(int(v[2:])),
                                  f"DEM kernels at {v[2:]} threads per block", default_cg))
                 else:
-                    raise SystemExit(f"--coupled-variants: unknown variant {v!r} (fullcheck, bd<N>, warpcg, cgcg, "
+                    raise SystemExit(f"--coupled-variants: unknown variant {v!r} (jacobi, fullcheck, bd<N>, warpcg, cgcg, "
                                      "fusedcg, persistent, overlap, nooverlap, contactsolve, fastmath, maxreg<N>, unroll<N>, "
                                      "set:<key>=<value>)")
 
             for tag, ov, tweak, variant, cg_impl in runs:
                 impl, _, flag = cg_impl.partition("+")
-                saved = isph.CG_IMPL, coupling.OVERLAP
-                isph.CG_IMPL, coupling.OVERLAP = impl, flag == "overlap"
+                saved = isph.CG_IMPL, coupling.OVERLAP, isph.PRECONDITIONER
+                isph.CG_IMPL, coupling.OVERLAP = (isph.CG_IMPL if impl == "multigrid" else impl), flag == "overlap"
+                isph.PRECONDITIONER = "multigrid" if impl == "multigrid" else "jacobi"
                 try:
                     results.append(bench_scene(device, "ground-collapse", res, 0.2 if gpu else 0.01,
                                                name=f"coupled-ground-collapse-{res}{tag}", overrides=ov,
                                                tweak=tweak, variant=variant, profile_kernels=(tag == "")))
                 finally:
-                    isph.CG_IMPL, coupling.OVERLAP = saved
+                    isph.CG_IMPL, coupling.OVERLAP, isph.PRECONDITIONER = saved
                 r = results[-1]
                 print(f"  {r['name']}: {r['sim_seconds_per_wall_second']:.3f} sim s / wall s "
                       f"({1.0 / r['sim_seconds_per_wall_second']:.1f} wall s per sim s), "

@@ -49,11 +49,14 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
     out = []
     for n in sizes:
         saved, isph.PPE_MODE = isph.PPE_MODE, ppe_mode
-        saved_cg, isph.CG_IMPL = isph.CG_IMPL, cg_impl
+        saved_cg, saved_pc = isph.CG_IMPL, isph.PRECONDITIONER
+        # "multigrid": Warp's CG with the multigrid V-cycle; any other name: that CG form with Jacobi
+        isph.PRECONDITIONER = "multigrid" if cg_impl == "multigrid" else "jacobi"
+        isph.CG_IMPL = "warp" if cg_impl == "multigrid" else cg_impl
         try:
             sim = Simulation(block_scene(n, tol=tol), device, log=lambda m: None)
         finally:
-            isph.PPE_MODE, isph.CG_IMPL = saved, saved_cg
+            isph.PPE_MODE, isph.CG_IMPL, isph.PRECONDITIONER = saved, saved_cg, saved_pc
         s = sim.solvers["water"]
         dt = sim.dt
         sim.step()  # compile and warm up
@@ -79,7 +82,10 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
         tot = sum(share.values())
         tag = "" if ppe_mode == "ell" else f"{ppe_mode.replace('_', '-')}-"
         tag += "" if tol == 1e-6 else f"tol{tol:g}-"
-        tag += {"fused": "", "warp": "warpcg-"}.get(s.cg_impl, f"{s.cg_impl}-") if ppe_mode == "ell" else ""
+        if s.preconditioner == "multigrid":
+            tag += "multigrid-"
+        else:
+            tag += {"fused": "", "warp": "warpcg-"}.get(s.cg_impl, f"{s.cg_impl}-") if ppe_mode == "ell" else ""
         out.append({
             "name": f"isph-{tag}{n}",
             "device": str(device),
@@ -97,8 +103,15 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
             "cg_unconverged_steps": st["cg_unconverged_steps"],
             "ppe_mode": s.ppe_mode,
             "cg_impl": s.cg_impl,
+            "ppe_preconditioner": s.preconditioner,
+            "multigrid_levels": s.mg.sizes if s.mg is not None else None,
             "stage_time_share": {k: v / tot for k, v in share.items()},
         })
+        if wp.get_device(device).is_cuda and n >= 1_000_000:
+            # per-kernel GPU time: which of the non-PPE kernels carry the ~20 % of the step outside the solve
+            from bench import kernel_profile
+
+            out[-1]["kernel_ms_per_step"] = dict(list(kernel_profile(sim, 2).items())[:24])
     return out
 
 

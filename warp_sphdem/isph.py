@@ -94,6 +94,7 @@ from warp.optim.linear import LinearOperator, aslinearoperator, cg
 from warp.sparse import bsr_mv, bsr_set_from_triplets, bsr_zeros
 
 from .grid import NeighborGrid
+from .multigrid import AggregationMultigrid
 from .pcg import FusedCG
 from .kernels import guard
 from .kernels import ppe as ppek
@@ -116,6 +117,12 @@ PPE_MODES = ("ell", "matrix_free", "bsr")
 # one-launch (grid barrier) forms (ell mode only); warp: warp.optim.linear.cg
 CG_IMPLS = ("fused", "cgcg", "persistent", "warp")
 CG_IMPL = "fused"  # see the module docstring; "warp" for the benchmark's comparison
+PRECONDITIONERS = ("multigrid", "jacobi")
+PRECONDITIONER = None  # None: the scene's water.ppe_preconditioner; set to override it (benchmarks, tests)
+# "auto" on the CPU: below this many rows the V-cycle's passes over the whole grid of cells cost more than
+# the Jacobi iterations they save (coupled ci, 960 rows, tolerance 1e-4); from it the saving wins (dam
+# break 21,296 rows at 1e-6: 0.30 -> 0.25 s a step, 101,306 rows: 3.2 -> 2.0 s)
+MULTIGRID_MIN_ROWS_CPU = 20_000
 
 
 def lattice_kernel_sum(h: float, d: float) -> float:
@@ -176,7 +183,8 @@ def wall_particles(domain, d: float, layers: int = WALL_LAYERS, *, outlet_cover:
 class IsphSolver:
     """Water phase solver; see the module docstring. ``IsphSolver(sim, particles)``."""
 
-    def __init__(self, sim, particles, *, ppe_mode: str | None = None, cg_impl: str | None = None):
+    def __init__(self, sim, particles, *, ppe_mode: str | None = None, cg_impl: str | None = None,
+                 preconditioner: str | None = None):
         self.sim = sim
         self.p = p = particles
         sc = sim.scene
@@ -291,6 +299,15 @@ class IsphSolver:
         cg_impl = cg_impl or CG_IMPL
         if cg_impl not in CG_IMPLS:
             raise ValueError(f"cg_impl must be one of {CG_IMPLS}, got {cg_impl!r}")
+        # the multigrid cycle works on the ranked ELL rows (cell order); other operators keep Jacobi
+        pc = preconditioner or PRECONDITIONER or w.ppe_preconditioner
+        if pc == "auto":
+            pc = "multigrid" if dev.is_cuda or n >= MULTIGRID_MIN_ROWS_CPU else "jacobi"
+        self.preconditioner = pc if self.ppe_mode == "ell" else "jacobi"
+        self.mg = None
+        if self.preconditioner == "multigrid":
+            self.mg = AggregationMultigrid(self.grid, m, dev)
+            cg_impl = "warp"  # the fused forms have Jacobi built in; Warp's CG takes any M
         self.cg_impl = cg_impl if self.ppe_mode == "ell" else "warp"
         self._fcg = self._cg = None
         if self.cg_impl != "warp":
@@ -300,7 +317,9 @@ class IsphSolver:
             b, x, dinv = ((self.rhs_r, self.x_r, self.inv_diag_r) if self.ranked else
                           (self.rhs, p.fields["pressure"], self.inv_diag))
             A = LinearOperator(shape=(m, m), dtype=wp.float32, device=dev, matvec=self._matvec)
-            self._cg = cg(A, b, x, tol=self.tol, atol=0.0, maxiter=self.maxiter, M=aslinearoperator(dinv),
+            M = (LinearOperator(shape=(m, m), dtype=wp.float32, device=dev, matvec=self.mg.matvec)
+                 if self.mg is not None else aslinearoperator(dinv))
+            self._cg = cg(A, b, x, tol=self.tol, atol=0.0, maxiter=self.maxiter, M=M,
                           check_every=self._check_every, use_cuda_graph=self.ppe_mode != "bsr", run=False)
         # no conditional graph node in the step (coupling.OVERLAP may run it on a second stream)
         self.cg_stream_safe = self._fcg is not None and self._fcg.method == "persistent"
@@ -404,6 +423,9 @@ class IsphSolver:
                                                                     self.diag_r, ELL_CAPACITY, self.t_rows,
                                                                     self.t_cols, self.t_vals], device=self.device)
                 bsr_set_from_triplets(self.bsr, self.t_rows, self.t_cols, self.t_vals, prune_numerical_zeros=True)
+        if self.mg is not None:
+            self.mg.setup(self.slot_flag, self.slot_rank, self.ell_cols, self.ell_vals, self.ell_len, self.diag_r,
+                          self.inv_diag_r)
         if self._fcg is not None:
             self._fcg.solve(self.ell_cols, self.ell_vals, self.ell_len, self.diag_r, self.inv_diag_r, self.rhs_r,
                             self.x_r)
@@ -496,6 +518,7 @@ class IsphSolver:
         steps = int(si[0])
         return {
             "ppe_mode": self.ppe_mode,
+            "ppe_preconditioner": self.preconditioner,
             "wall_particles": self.n_wall,
             "ppe_steps": steps,
             "cg_iterations_mean": float(si[1]) / steps if steps else 0.0,
@@ -522,6 +545,8 @@ class IsphSolver:
         if self.ell_cols is not None:
             arrs += [self.ell_cols, self.ell_vals, self.ell_len] + self._ranked_arrays
         total = sum(int(a.capacity) for a in arrs) + int(self.grid.bytes)
+        if self.mg is not None:
+            total += self.mg.bytes()
         if self._fcg is not None:
             return total + self._fcg.device_bytes()
         c = self._cg

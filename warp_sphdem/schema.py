@@ -145,6 +145,11 @@ class Water:
     relaxation: float = F(0.01, lo=0.0, hi=1.0, doc="stabilised-ISPH density relaxation alpha (eq. 19)")
     ppe_tolerance: float = F(1e-6, lo=1e-12, hi=1e-1, doc="CG relative residual tolerance")
     ppe_max_iterations: int = F(500, lo=1, hi=100000)
+    ppe_preconditioner: str = F("auto", choices=("auto", "multigrid", "jacobi"),
+                                doc="CG preconditioner of the PPE: 'multigrid' one aggregation V-cycle over the "
+                                    "neighbour grid's cells (warp_sphdem/multigrid.py), 'jacobi' the diagonal, "
+                                    "'auto' multigrid on a GPU or from 20,000 water particles on the CPU; the same "
+                                    "tolerance, so the same accuracy, at a different cost")
     free_surface_threshold: float = F(0.95, lo=0.5, hi=1.0,
                                       doc="number-density ratio below which a particle is free surface (P = 0)")
     smagorinsky: float = F(0.12, lo=0.0, hi=1.0, doc="Smagorinsky constant C_s")

@@ -1,0 +1,147 @@
+"""Multigrid preconditioner of the PPE (warp_sphdem/multigrid.py): Galerkin levels against P^T K P built in
+numpy, the V-cycle a symmetric positive definite operator, the solution that of Jacobi-CG, far fewer
+iterations, the 'auto' choice and its input check."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warp_sphdem import isph
+from warp_sphdem.config import SceneError, from_dict
+from warp_sphdem.schema import Scene
+from warp_sphdem.simulation import Simulation
+
+wp.config.quiet = True
+
+
+def _dam(d=0.01, fill=(0.12, 0.08, 0.16), hi=(0.24, 0.08, 0.2), **water):
+    data = {
+        "scene": {"name": "t"},
+        "modules": {"sph": True},
+        "domain": {"lo": [0.0, 0.0, 0.0], "hi": list(hi), "walls": ["x-", "x+", "y-", "y+", "z-"]},
+        "water": {"spacing": d, "ppe_tolerance": 1e-6, **water},
+        "time": {"end": 0.01, "output_interval": 0.01},
+        "regions": [{"phase": "water", "shape": "box", "lo": [0.0, 0.0, 0.0], "hi": list(fill)}],
+    }
+    return from_dict(Scene, data, src="test")
+
+
+def _solver(sc, preconditioner, steps=0):
+    """The water solver after ``steps`` full steps and one more neighbour, predictor and PPE stage."""
+    sim = Simulation(sc, "cpu", log=lambda m: None)
+    s = sim.solvers["water"]
+    for _ in range(steps):
+        s.step(sim.dt)
+    s.reset_stats()
+    saved, isph.PRECONDITIONER = isph.PRECONDITIONER, None
+    try:
+        s.stage_neighbors()
+        s.stage_predictor(sim.dt)
+        s.stage_ppe(sim.dt)
+    finally:
+        isph.PRECONDITIONER = saved
+    return s
+
+
+@pytest.fixture(scope="module")
+def dam_mg():
+    return _solver(_dam(ppe_preconditioner="multigrid"), "multigrid", steps=2)
+
+
+def _csr(s):
+    """K (ELL + diagonal) in rank space as (rows, cols, vals) numpy triplets."""
+    n = s.n
+    cols, vals, ln = s.ell_cols.numpy()[:, :n], s.ell_vals.numpy()[:, :n], s.ell_len.numpy()[:n]
+    mask = np.arange(cols.shape[0])[:, None] < ln[None, :]
+    r = np.broadcast_to(np.arange(n)[None, :], cols.shape)[mask]
+    return (np.concatenate([r, np.arange(n)]), np.concatenate([cols[mask], np.arange(n)]),
+            np.concatenate([vals[mask], s.diag_r.numpy()[:n]]).astype(np.float64))
+
+
+def _stencil_to_dense(a, dims):
+    nx, ny, nz = dims
+    cells = nx * ny * nz
+    A = np.zeros((cells, cells))
+    for c in range(cells):
+        x, y, z = c % nx, (c // nx) % ny, c // (nx * ny)
+        for o in range(27):
+            if a[o, c] != 0.0:
+                j = ((z + o // 9 - 1) * ny + (y + (o // 3) % 3 - 1)) * nx + (x + o % 3 - 1)
+                A[c, j] += a[o, c]
+    return A
+
+
+def test_levels_are_galerkin_products(dam_mg):
+    s = dam_mg
+    mg = s.mg
+    assert s.preconditioner == "multigrid" and len(mg.levels) >= 3
+    R, C, V = _csr(s)
+    agg = mg.cell_of_rank.numpy()[: s.n]
+    assert (agg >= 0).all()
+    # every rank sits in the grid cell of its particle
+    perm = s.perm.numpy()[: s.n]
+    g = s.grid
+    q = np.floor((s.x_all.numpy()[perm] - np.array(g.view.lo, dtype=np.float64)) / g.cell_size).astype(int)
+    nx, ny, _ = g.dims
+    assert np.array_equal(agg, (q[:, 2] * ny + q[:, 1]) * nx + q[:, 0])
+    l1 = mg.levels[0]
+    A1 = np.zeros((l1["cells"], l1["cells"]))
+    np.add.at(A1, (agg[R], agg[C]), V)
+    D1 = _stencil_to_dense(l1["a"].numpy(), g.dims)
+    assert np.abs(D1 - A1).max() <= 1e-5 * np.abs(A1).max()
+    for f, c in zip(mg.levels[:-1], mg.levels[1:]):
+        df, dc = tuple(f["dims"]), tuple(c["dims"])
+        Af = _stencil_to_dense(f["a"].numpy(), df)
+        cell = np.arange(f["cells"])
+        x, y, z = cell % df[0], (cell // df[0]) % df[1], cell // (df[0] * df[1])
+        parent = ((z // 2) * dc[1] + y // 2) * dc[0] + x // 2
+        P = np.zeros((f["cells"], c["cells"]))
+        P[cell, parent] = 1.0
+        Ac = _stencil_to_dense(c["a"].numpy(), dc)
+        assert np.abs(Ac - P.T @ Af @ P).max() <= 1e-4 * np.abs(Af).max()
+        inv = c["inv_d"].numpy()
+        diag = np.diag(Ac)
+        assert np.allclose(inv[diag > 0], 1.0 / diag[diag > 0], rtol=1e-5) and (inv[diag <= 0] == 0).all()
+
+
+def test_vcycle_is_symmetric_positive_definite(dam_mg):
+    s = dam_mg
+    n, dev = s.n, s.device
+    rng = np.random.default_rng(3)
+    U = rng.standard_normal((4, n)).astype(np.float32)
+    MU = []
+    for u in U:
+        z = wp.zeros(n, dtype=float, device=dev)
+        s.mg.apply(wp.array(u, dtype=float, device=dev), z)
+        MU.append(z.numpy().astype(np.float64))
+    for i in range(4):
+        assert U[i] @ MU[i] > 0.0
+        for j in range(i + 1, 4):
+            a, b = U[i] @ MU[j], U[j] @ MU[i]
+            assert abs(a - b) <= 1e-4 * np.sqrt((U[i] @ MU[i]) * (U[j] @ MU[j]))
+
+
+def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
+    s_mg = dam_mg
+    s_j = _solver(_dam(ppe_preconditioner="jacobi"), "jacobi", steps=2)
+    assert s_j.preconditioner == "jacobi" and s_j.mg is None
+    p_mg = s_mg.p.fields["pressure"].numpy()[: s_mg.n]
+    p_j = s_j.p.fields["pressure"].numpy()[: s_j.n]
+    scale = np.abs(p_j).max()
+    assert scale > 0 and np.abs(p_mg - p_j).max() < 1e-4 * scale
+    st_mg, st_j = s_mg.stats(), s_j.stats()
+    assert st_mg["cg_unconverged_steps"] == 0 and st_mg["cg_residual_rel_last"] <= 1e-6
+    assert st_j["cg_iterations_last"] > 25
+    assert st_mg["cg_iterations_last"] * 3 <= st_j["cg_iterations_last"]
+
+
+def test_auto_picks_by_device_and_size(monkeypatch):
+    monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CPU", 1000)
+    assert _solver(_dam(), "auto").preconditioner == "multigrid"  # 12 x 8 x 16 = 1,536 rows
+    monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CPU", 2000)
+    assert _solver(_dam(), "auto").preconditioner == "jacobi"
+
+
+def test_bad_preconditioner_is_a_config_error():
+    with pytest.raises(SceneError, match="ppe_preconditioner"):
+        _dam(ppe_preconditioner="ilu")
