@@ -60,13 +60,18 @@ def cell_rank_ranges(
     cell_end: wp.array(dtype=wp.int32),
     slot_flag: wp.array(dtype=wp.int32),
     slot_rank: wp.array(dtype=wp.int32),
+    perm: wp.array(dtype=wp.int32),
+    dirichlet: wp.array(dtype=wp.int32),
     rank_lo: wp.array(dtype=wp.int32),
     rank_hi: wp.array(dtype=wp.int32),
     cell_of_rank: wp.array(dtype=wp.int32),
 ):
     """Ranks [lo, hi) of the water particles in each grid cell (ranks number water in sorted-slot order,
-    so a cell's are contiguous) and the inverse map rank -> cell. Ranks outside every cell (retired
-    particles, sorted past the last cell) keep the -1 the host filled in."""
+    so a cell's are contiguous) and the inverse map rank -> cell. Dirichlet rows (free surface, pinned;
+    identity rows with no column coupling) belong to no aggregate, -1: K is block diagonal between them
+    and the rest, the cycle then acts on them as a diagonal scaling and keeps P = 0 there exactly (a zero
+    residual stays a zero correction). Ranks outside every cell (retired particles, sorted past the last
+    cell) keep the -1 the host filled in."""
     c = wp.tid()
     s0 = cell_start[c]
     s1 = cell_end[c]
@@ -78,7 +83,8 @@ def cell_rank_ranges(
     rank_lo[c] = lo
     rank_hi[c] = hi
     for r in range(lo, hi):
-        cell_of_rank[r] = c
+        if dirichlet[perm[r]] == 0:
+            cell_of_rank[r] = c
 
 
 @wp.kernel
@@ -99,6 +105,8 @@ def galerkin_fine(
     cx = cell_xyz(c, dims)
     acc = vec27()
     for r in range(rank_lo[c], rank_hi[c]):
+        if cell_of_rank[r] != c:
+            continue
         acc[CENTER] = acc[CENTER] + diag[r]
         for k in range(row_len[r]):
             cj = cell_of_rank[cols[k, r]]
@@ -168,11 +176,12 @@ def fine_presmooth_residual(
 
 @wp.kernel
 def restrict_fine(rank_lo: wp.array(dtype=wp.int32), rank_hi: wp.array(dtype=wp.int32),
-                  res: wp.array(dtype=float), r_c: wp.array(dtype=float)):
+                  cell_of_rank: wp.array(dtype=wp.int32), res: wp.array(dtype=float), r_c: wp.array(dtype=float)):
     c = wp.tid()
     s = float(0.0)
     for r in range(rank_lo[c], rank_hi[c]):
-        s += res[r]
+        if cell_of_rank[r] == c:
+            s += res[r]
     r_c[c] = s
 
 

@@ -77,16 +77,20 @@ def test_levels_are_galerkin_products(dam_mg):
     assert s.preconditioner == "multigrid" and len(mg.levels) >= 3
     R, C, V = _csr(s)
     agg = mg.cell_of_rank.numpy()[: s.n]
-    assert (agg >= 0).all()
-    # every rank sits in the grid cell of its particle
     perm = s.perm.numpy()[: s.n]
+    dirichlet = s.dirichlet.numpy()[: s.n][perm] != 0
+    # Dirichlet rows (free surface) in no aggregate; every other rank in the grid cell of its particle
+    assert dirichlet.any() and (agg[dirichlet] == -1).all()
     g = s.grid
     q = np.floor((s.x_all.numpy()[perm] - np.array(g.view.lo, dtype=np.float64)) / g.cell_size).astype(int)
     nx, ny, _ = g.dims
-    assert np.array_equal(agg, (q[:, 2] * ny + q[:, 1]) * nx + q[:, 0])
+    assert np.array_equal(agg[~dirichlet], ((q[:, 2] * ny + q[:, 1]) * nx + q[:, 0])[~dirichlet])
+    # K has no coupling between Dirichlet rows and the rest, so the level is P^T K P over the others
+    assert not (dirichlet[R] != dirichlet[C]).any()
+    keep = ~dirichlet[R]
     l1 = mg.levels[0]
     A1 = np.zeros((l1["cells"], l1["cells"]))
-    np.add.at(A1, (agg[R], agg[C]), V)
+    np.add.at(A1, (agg[R[keep]], agg[C[keep]]), V[keep])
     D1 = _stencil_to_dense(l1["a"].numpy(), g.dims)
     assert np.abs(D1 - A1).max() <= 1e-5 * np.abs(A1).max()
     for f, c in zip(mg.levels[:-1], mg.levels[1:]):
@@ -118,7 +122,9 @@ def test_vcycle_is_symmetric_positive_definite(dam_mg):
         assert U[i] @ MU[i] > 0.0
         for j in range(i + 1, 4):
             a, b = U[i] @ MU[j], U[j] @ MU[i]
-            assert abs(a - b) <= 1e-4 * np.sqrt((U[i] @ MU[i]) * (U[j] @ MU[j]))
+            # round-off gives ~1e-9 here; a cycle whose post-smoother differs from its pre-smoother
+            # (damping halved on the coarse levels) gives 4e-7 to 2e-6
+            assert abs(a - b) <= 5e-8 * np.sqrt((U[i] @ MU[i]) * (U[j] @ MU[j]))
 
 
 def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
@@ -129,6 +135,8 @@ def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
     p_j = s_j.p.fields["pressure"].numpy()[: s_j.n]
     scale = np.abs(p_j).max()
     assert scale > 0 and np.abs(p_mg - p_j).max() < 1e-4 * scale
+    fs = s_mg.p.fields["free_surface"].numpy()[: s_mg.n]
+    assert fs.sum() > 0 and np.all(p_mg[fs == 1] == 0.0)  # the free-surface condition exactly
     st_mg, st_j = s_mg.stats(), s_j.stats()
     assert st_mg["cg_unconverged_steps"] == 0 and st_mg["cg_residual_rel_last"] <= 1e-6
     assert st_j["cg_iterations_last"] > 25

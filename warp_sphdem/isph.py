@@ -424,7 +424,7 @@ class IsphSolver:
                                                                     self.t_cols, self.t_vals], device=self.device)
                 bsr_set_from_triplets(self.bsr, self.t_rows, self.t_cols, self.t_vals, prune_numerical_zeros=True)
         if self.mg is not None:
-            self.mg.setup(self.slot_flag, self.slot_rank, self.ell_cols, self.ell_vals, self.ell_len, self.diag_r,
+            self.mg.setup(self.slot_flag, self.slot_rank, self.perm, self.dirichlet, self.ell_cols, self.ell_vals, self.ell_len, self.diag_r,
                           self.inv_diag_r)
         if self._fcg is not None:
             self._fcg.solve(self.ell_cols, self.ell_vals, self.ell_len, self.diag_r, self.inv_diag_r, self.rhs_r,

@@ -71,14 +71,14 @@ class AggregationMultigrid:
         b = 4 * (3 * max(self.n, 1) + 2 * self.levels[0]["cells"] + self.x_spare.shape[0])
         return b + sum(4 * lv["cells"] * (mgk.STENCIL + 3) for lv in self.levels)
 
-    def setup(self, slot_flag, slot_rank, cols, vals, row_len, diag, inv_diag):
+    def setup(self, slot_flag, slot_rank, perm, dirichlet, cols, vals, row_len, diag, inv_diag):
         """Aggregates of this step's ranks and the Galerkin coarse operators of this PPE (K = ELL + diag)."""
         dev, g = self.device, self.grid
         self._ell = (cols, vals, row_len, diag, inv_diag)
         self.cell_of_rank.fill_(-1)
         l1 = self.levels[0]
         wp.launch(mgk.cell_rank_ranges, dim=l1["cells"], inputs=[g.cell_start, g.cell_end, slot_flag, slot_rank,
-                                                                  self.rank_lo, self.rank_hi, self.cell_of_rank],
+                                                                  perm, dirichlet, self.rank_lo, self.rank_hi, self.cell_of_rank],
                   device=dev)
         wp.launch(mgk.galerkin_fine, dim=l1["cells"], inputs=[self.rank_lo, self.rank_hi, self.cell_of_rank, cols,
                                                                vals, row_len, diag, l1["dims"], l1["a"], l1["inv_d"]],
@@ -95,7 +95,8 @@ class AggregationMultigrid:
         lv = self.levels
         wp.launch(mgk.fine_presmooth_residual, dim=n, inputs=[cols, vals, row_len, diag, inv_diag, w, r, self.res0],
                   device=dev)
-        wp.launch(mgk.restrict_fine, dim=lv[0]["cells"], inputs=[self.rank_lo, self.rank_hi, self.res0, lv[0]["r"]],
+        wp.launch(mgk.restrict_fine, dim=lv[0]["cells"], inputs=[self.rank_lo, self.rank_hi, self.cell_of_rank, self.res0,
+                                                                   lv[0]["r"]],
                   device=dev)
         for f, c in zip(lv[:-1], lv[1:]):
             wp.launch(mgk.coarse_down, dim=c["cells"], inputs=[f["a"], f["inv_d"], f["dims"], w, f["r"], c["dims"],
