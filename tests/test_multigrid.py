@@ -153,3 +153,23 @@ def test_auto_picks_by_device_and_size(monkeypatch):
 def test_bad_preconditioner_is_a_config_error():
     with pytest.raises(SceneError, match="ppe_preconditioner"):
         _dam(ppe_preconditioner="ilu")
+
+
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
+def test_multigrid_on_cuda_in_the_step_graph_matches_the_cpu():
+    """The whole step captured in one CUDA graph (the cycle inside Warp's capture_while CG) gives the CPU's
+    pressures and iteration counts."""
+    out = {}
+    for dev in ("cpu", "cuda:0"):
+        sim = Simulation(_dam(ppe_preconditioner="multigrid"), dev, log=lambda m: None)
+        s = sim.solvers["water"]
+        assert s.preconditioner == "multigrid"
+        for _ in range(3):
+            s.step(sim.dt)
+        if dev != "cpu":
+            assert s._graph is not None
+        out[dev] = (s.p.fields["pressure"].numpy()[: s.n].copy(), s.stats())
+    (p_c, st_c), (p_g, st_g) = out["cpu"], out["cuda:0"]
+    assert st_g["cg_unconverged_steps"] == 0 and abs(st_g["cg_iterations_mean"] - st_c["cg_iterations_mean"]) <= 2
+    scale = np.abs(p_c).max()
+    assert scale > 0 and np.abs(p_g - p_c).max() < 1e-3 * scale
