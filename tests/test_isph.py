@@ -44,13 +44,15 @@ def test_wall_particles_leave_outlet_open():
     assert not (x[:, 2] > 0.1).any()  # open top: no layers above
 
 
+@pytest.mark.parametrize("preconditioner", ["jacobi", "multigrid"])
 @pytest.mark.parametrize("closed", [False, True])
-def test_cg_matches_direct_solve(closed):
+def test_cg_matches_direct_solve(closed, preconditioner):
     walls = ["x-", "x+", "y-", "y+", "z-", "z+"] if closed else ["x-", "x+", "y-", "y+", "z-"]
     fill = [0.06, 0.04, 0.06] if closed else [0.06, 0.04, 0.05]
-    sc = _box_scene(walls, fill, [0.06, 0.04, 0.06], ppe_tolerance=1e-6)
+    sc = _box_scene(walls, fill, [0.06, 0.04, 0.06], ppe_tolerance=1e-6, ppe_preconditioner=preconditioner)
     sim = Simulation(sc, "cpu", log=lambda m: None)
     s = sim.solvers["water"]
+    assert s.preconditioner == preconditioner
     dt = sim.dt
     s.stage_neighbors()
     s.stage_predictor(dt)
