@@ -4,16 +4,18 @@ Why: Jacobi-preconditioned CG needs a number of iterations that grows with the l
 body (112 -> 430 iterations from 1e5 to 4e6 particles at tolerance 1e-6, bench/NOTES.md), and the solve
 was 77-85 % of the ISPH step. One V-cycle over the neighbour grid's cells (level 1) and their 2 x 2 x 2
 groupings (levels 2, 3, ... down to a few cells) makes the count nearly independent of size: on the dam
-break of ``tools/bench_isph.py`` at tolerance 1e-6, warm-started as in the solver, 117 -> 13 iterations at
-1e5 particles and 178 -> 15 at 3.9e5 (``tools/multigrid_study.py``). A cycle costs about two more passes
-over the ELL matrix than a Jacobi step.
+break of ``tools/bench_isph.py`` at tolerance 1e-6, warm-started as in the solver, 75 / 131 / 238 -> 12 /
+14 / 16 iterations at 2.1e4 / 1.0e5 / 3.9e5 particles (``tools/multigrid_study.py``,
+``docs/multigrid_iterations_cpu.json``). A cycle costs about two more passes over the ELL matrix than a
+Jacobi step.
 
 The cycle is a symmetric positive definite operator (see the kernels' docstring), so it serves as the
 preconditioner ``M`` of ``warp.optim.linear.cg``; with it the solve stays on the device (capture_while)
 and inside the step's CUDA graph. The hierarchy is rebuilt every PPE solve (the particles move), in
-``1 + levels`` launches without host synchronisation.
+``2 + levels`` launches without host synchronisation.
 
-Parameters, chosen on the study above and not tuned per scene: damping ``omega`` = 0.8 (the Jacobi
+Parameters, chosen on a numpy prototype of the cycle run on matrices dumped from those dam breaks (bench/NOTES.md)
+and not tuned per scene: damping ``omega`` = 0.8 (the Jacobi
 smoother's; < 2 / lambda_max(D^-1 K) keeps the cycle positive definite), coarse-correction scale 1.5
 (1.3-1.7 give the same counts within one iteration), coarsening down to at most ``coarsest_cells`` cells,
 ``coarsest_sweeps`` = 2 Jacobi sweeps there (more change nothing measurable once the coarsest grid has a
