@@ -12,8 +12,9 @@ o = 9 (dz + 1) + 3 (dy + 1) + (dx + 1), empty cells being zero rows that the smo
 Cycle (Vanek, Mandel & Brezina 1996, Computing 56:179, unsmoothed variant; Notay 2010, ETNA 37:123 on
 aggregation with CG): one damped-Jacobi pre-smoothing step from zero (x = w D^-1 r), the residual
 restricted by summing over each aggregate, the coarse correction scaled by ``scale`` (the over-correction
-of Braess 1995, Computing 55:379, that plain aggregation needs: its piecewise-constant correction has about
-half the energy it should), one damped-Jacobi post-smoothing step, and a few Jacobi sweeps on the coarsest
+of Braess 1995, Computing 55:379, that plain aggregation needs: the Galerkin operator of a piecewise-constant
+prolongation is about twice too stiff for the smooth error, so its correction comes out about half as
+large as it should), one damped-Jacobi post-smoothing step, and a few Jacobi sweeps on the coarsest
 grid. Pre- and post-smoother are the same symmetric operator and the coarsest solve is a fixed
 polynomial in its matrix, so the cycle is a symmetric linear operator: a valid CG preconditioner.
 
