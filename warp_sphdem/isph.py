@@ -86,6 +86,7 @@ convergence on the host and is not graph-captured, a comparison mode only. Measu
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import numpy as np
@@ -118,6 +119,8 @@ PPE_MODES = ("ell", "matrix_free", "bsr")
 CG_IMPLS = ("fused", "cgcg", "persistent", "warp")
 CG_IMPL = "fused"  # see the module docstring; "warp" for the benchmark's comparison
 PRECONDITIONERS = ("multigrid", "jacobi")
+# warp.optim.linear.cg renamed use_cuda_graph to use_graph (1.20 warns, 1.24 drops the old name)
+_CG_GRAPH_KW = "use_graph" if "use_graph" in inspect.signature(cg).parameters else "use_cuda_graph"
 PRECONDITIONER = None  # None: the scene's water.ppe_preconditioner; set to override it (benchmarks, tests)
 # "auto" on the CPU: below this many rows the V-cycle's passes over the whole grid of cells cost more than
 # the Jacobi iterations they save (coupled ci, 960 rows, tolerance 1e-4); from it the saving wins (dam
@@ -320,7 +323,7 @@ class IsphSolver:
             M = (LinearOperator(shape=(m, m), dtype=wp.float32, device=dev, matvec=self.mg.matvec)
                  if self.mg is not None else aslinearoperator(dinv))
             self._cg = cg(A, b, x, tol=self.tol, atol=0.0, maxiter=self.maxiter, M=M,
-                          check_every=self._check_every, use_cuda_graph=self.ppe_mode != "bsr", run=False)
+                          check_every=self._check_every, run=False, **{_CG_GRAPH_KW: self.ppe_mode != "bsr"})
         # no conditional graph node in the step (coupling.OVERLAP may run it on a second stream)
         self.cg_stream_safe = self._fcg is not None and self._fcg.method == "persistent"
         self.h_water = self._water_height()
