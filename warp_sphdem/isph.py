@@ -6,6 +6,10 @@ One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no
    (cell = kernel radius 2.4 d);
 2. predictor: particle density, free-surface flags, eddy viscosity, v* (eq. 16);
 3. PPE: assemble eq. 19 (Laplacian eq. 14, relaxation alpha = ``water.relaxation``), solve with
+   conjugate gradients preconditioned as ``water.ppe_preconditioner`` says: "multigrid" (the default on a
+   GPU and from ``MULTIGRID_MIN_ROWS_CPU`` rows on the CPU) is ``warp.optim.linear.cg`` with one
+   aggregation V-cycle of :class:`~warp_sphdem.multigrid.AggregationMultigrid` as M (iterations nearly
+   independent of size); "jacobi" is
    Jacobi-preconditioned conjugate gradients (:class:`~warp_sphdem.pcg.FusedCG`, three launches per
    iteration; ``cg_impl="persistent"``: the same iteration in one launch with a grid barrier, for small
    systems where launch latency dominates, CPU-measured only so far (bench/NOTES.md), not the default;
@@ -124,7 +128,7 @@ _CG_GRAPH_KW = "use_graph" if "use_graph" in inspect.signature(cg).parameters el
 PRECONDITIONER = None  # None: the scene's water.ppe_preconditioner; set to override it (benchmarks, tests)
 # "auto" on the CPU: below this many rows the V-cycle's passes over the whole grid of cells cost more than
 # the Jacobi iterations they save (coupled ci, 960 rows, tolerance 1e-4); from it the saving wins (dam
-# break 21,296 rows at 1e-6: 0.30 -> 0.25 s a step, 101,306 rows: 3.2 -> 2.0 s)
+# break at 1e-6, tools/multigrid_study.py: 21,296 rows 0.29 -> 0.24 s a step, 101,306 rows 3.5 -> 1.6 s)
 MULTIGRID_MIN_ROWS_CPU = 20_000
 
 
@@ -304,6 +308,8 @@ class IsphSolver:
             raise ValueError(f"cg_impl must be one of {CG_IMPLS}, got {cg_impl!r}")
         # the multigrid cycle works on the ranked ELL rows (cell order); other operators keep Jacobi
         pc = preconditioner or PRECONDITIONER or w.ppe_preconditioner
+        if pc not in ("auto",) + PRECONDITIONERS:
+            raise ValueError(f"preconditioner must be one of {('auto',) + PRECONDITIONERS}, got {pc!r}")
         if pc == "auto":
             pc = "multigrid" if dev.is_cuda or n >= MULTIGRID_MIN_ROWS_CPU else "jacobi"
         self.preconditioner = pc if self.ppe_mode == "ell" else "jacobi"
@@ -427,8 +433,8 @@ class IsphSolver:
                                                                     self.t_cols, self.t_vals], device=self.device)
                 bsr_set_from_triplets(self.bsr, self.t_rows, self.t_cols, self.t_vals, prune_numerical_zeros=True)
         if self.mg is not None:
-            self.mg.setup(self.slot_flag, self.slot_rank, self.perm, self.dirichlet, self.ell_cols, self.ell_vals, self.ell_len, self.diag_r,
-                          self.inv_diag_r)
+            self.mg.setup(self.slot_flag, self.slot_rank, self.perm, self.dirichlet, self.ell_cols, self.ell_vals,
+                          self.ell_len, self.diag_r, self.inv_diag_r)
         if self._fcg is not None:
             self._fcg.solve(self.ell_cols, self.ell_vals, self.ell_len, self.diag_r, self.inv_diag_r, self.rhs_r,
                             self.x_r)
