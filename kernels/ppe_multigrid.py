@@ -28,6 +28,8 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
+from .ppe import ell_row
+
 STENCIL = 27
 CENTER = 13
 
@@ -51,6 +53,12 @@ def cell_id(dims: wp.vec3i, x: int, y: int, z: int):
 @wp.func
 def offset_slot(dx: int, dy: int, dz: int):
     return 9 * (dz + 1) + 3 * (dy + 1) + (dx + 1)
+
+
+@wp.func
+def stencil_neighbor(dims: wp.vec3i, p: wp.vec3i, o: int):
+    """Cell at stencil slot o of cell p (the inverse of ``offset_slot``), -1 outside the grid."""
+    return cell_id(dims, p[0] + (o % 3) - 1, p[1] + ((o // 3) % 3) - 1, p[2] + (o // 9) - 1)
 
 
 # ---- set-up, every step after the PPE is assembled ------------------------------------------------------
@@ -195,7 +203,7 @@ def coarse_residual(a: wp.array2d(dtype=float), inv_d: wp.array(dtype=float), di
     for o in range(STENCIL):
         v = a[o, c]
         if v != 0.0:
-            j = cell_id(dims, p[0] + (o % 3) - 1, p[1] + ((o // 3) % 3) - 1, p[2] + (o // 9) - 1)
+            j = stencil_neighbor(dims, p, o)
             s += v * omega * inv_d[j] * r[j]
     return r[c] - s
 
@@ -251,7 +259,7 @@ def coarse_up(
     for o in range(STENCIL):
         v = a[o, c]
         if v != 0.0:
-            j = cell_id(dims_f, p[0] + (o % 3) - 1, p[1] + ((o // 3) % 3) - 1, p[2] + (o // 9) - 1)
+            j = stencil_neighbor(dims_f, p, o)
             s += v * prolonged_guess(inv_d, dims_f, omega, scale, r, e_c, dims_c, j)
     y = prolonged_guess(inv_d, dims_f, omega, scale, r, e_c, dims_c, c)
     x[c] = y + omega * inv_d[c] * (r[c] - s)
@@ -278,7 +286,7 @@ def coarsest_sweep(
     for o in range(STENCIL):
         v = a[o, c]
         if v != 0.0:
-            j = cell_id(dims, p[0] + (o % 3) - 1, p[1] + ((o // 3) % 3) - 1, p[2] + (o // 9) - 1)
+            j = stencil_neighbor(dims, p, o)
             s += v * x_in[j]
     x_out[c] = x_in[c] + omega * inv_d[c] * (r[c] - s)
 
@@ -308,7 +316,4 @@ def fine_postsmooth(
 ):
     """z = y + w D^-1 (r - K y)."""
     i = wp.tid()
-    s = diag[i] * y[i]
-    for k in range(row_len[i]):
-        s += vals[k, i] * y[cols[k, i]]
-    z[i] = y[i] + omega * inv_diag[i] * (r[i] - s)
+    z[i] = y[i] + omega * inv_diag[i] * (r[i] - ell_row(cols, vals, row_len, diag, y, i))

@@ -26,26 +26,27 @@ def _dam(d=0.01, fill=(0.12, 0.08, 0.16), hi=(0.24, 0.08, 0.2), **water):
     return from_dict(Scene, data, src="test")
 
 
-def _solver(sc, preconditioner, steps=0):
-    """The water solver after ``steps`` full steps and one more neighbour, predictor and PPE stage."""
-    sim = Simulation(sc, "cpu", log=lambda m: None)
+def _solver(sc, steps=0):
+    """The water solver of ``sc`` (its own ``water.ppe_preconditioner``, whatever ``isph.PRECONDITIONER``
+    says) after ``steps`` full steps and one more neighbour, predictor and PPE stage."""
+    saved, isph.PRECONDITIONER = isph.PRECONDITIONER, None
+    try:
+        sim = Simulation(sc, "cpu", log=lambda m: None)
+    finally:
+        isph.PRECONDITIONER = saved
     s = sim.solvers["water"]
     for _ in range(steps):
         s.step(sim.dt)
     s.reset_stats()
-    saved, isph.PRECONDITIONER = isph.PRECONDITIONER, None
-    try:
-        s.stage_neighbors()
-        s.stage_predictor(sim.dt)
-        s.stage_ppe(sim.dt)
-    finally:
-        isph.PRECONDITIONER = saved
+    s.stage_neighbors()
+    s.stage_predictor(sim.dt)
+    s.stage_ppe(sim.dt)
     return s
 
 
 @pytest.fixture(scope="module")
 def dam_mg():
-    return _solver(_dam(ppe_preconditioner="multigrid"), "multigrid", steps=2)
+    return _solver(_dam(ppe_preconditioner="multigrid"), steps=2)
 
 
 def _csr(s):
@@ -129,7 +130,7 @@ def test_vcycle_is_symmetric_positive_definite(dam_mg):
 
 def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
     s_mg = dam_mg
-    s_j = _solver(_dam(ppe_preconditioner="jacobi"), "jacobi", steps=2)
+    s_j = _solver(_dam(ppe_preconditioner="jacobi"), steps=2)
     assert s_j.preconditioner == "jacobi" and s_j.mg is None
     p_mg = s_mg.p.fields["pressure"].numpy()[: s_mg.n]
     p_j = s_j.p.fields["pressure"].numpy()[: s_j.n]
@@ -145,9 +146,9 @@ def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
 
 def test_auto_picks_by_device_and_size(monkeypatch):
     monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CPU", 1000)
-    assert _solver(_dam(), "auto").preconditioner == "multigrid"  # 12 x 8 x 16 = 1,536 rows
+    assert _solver(_dam()).preconditioner == "multigrid"  # 12 x 8 x 16 = 1,536 rows
     monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CPU", 2000)
-    assert _solver(_dam(), "auto").preconditioner == "jacobi"
+    assert _solver(_dam()).preconditioner == "jacobi"
 
 
 def test_bad_preconditioner_is_a_config_error():
