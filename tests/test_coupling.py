@@ -382,27 +382,3 @@ def test_wall_safeguard_moves_only_particles_past_a_wall():
     assert xo[2, 0] == pytest.approx(0.1 - gap) and vo[2, 0] == 0.0
     assert xo[3, 2] == pytest.approx(gap) and vo[3, 2] == 0.0
     assert np.array_equal(xo[4], pts[4]) and np.array_equal(vo[4], vel[4])
-
-
-@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="CUDA streams: needs a GPU")
-def test_water_step_beside_the_dem_substeps_changes_nothing(monkeypatch):
-    """coupling.OVERLAP runs the water step on a second stream while the DEM sub-steps run: both read only
-    the coupling quantities of the step's start and write disjoint state, so the trajectory is bitwise the
-    one of the sequential step (graph-captured, as a run takes it)."""
-    from warp_sphdem import coupling, isph
-    from warp_sphdem.scenes import load_scene
-
-    monkeypatch.setattr(isph, "CG_IMPL", "persistent")
-    out = {}
-    for flag in (False, False, True):
-        monkeypatch.setattr(coupling, "OVERLAP", flag)
-        sim = Simulation(load_scene("ground-collapse", resolution="ci").scene, "cuda:0", log=lambda m: None)
-        assert sim.solvers["coupling"].overlap == flag
-        sim.advance(10)
-        sim.advance(1)  # and one step outside a graph
-        x = np.concatenate([p.x.numpy()[: p.count] for p in sim.phases.values()])
-        assert np.isfinite(x).all()
-        if flag in out:
-            assert np.array_equal(x, out[flag])  # the sequential run is reproducible on this device
-        out[flag] = x
-    assert np.array_equal(out[True], out[False])

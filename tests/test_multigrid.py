@@ -26,12 +26,12 @@ def _dam(d=0.01, fill=(0.12, 0.08, 0.16), hi=(0.24, 0.08, 0.2), **water):
     return from_dict(Scene, data, src="test")
 
 
-def _solver(sc, steps=0):
+def _solver(sc, device="cpu", steps=0):
     """The water solver of ``sc`` (its own ``water.ppe_preconditioner``, whatever ``isph.PRECONDITIONER``
     says) after ``steps`` full steps and one more neighbour, predictor and PPE stage."""
     saved, isph.PRECONDITIONER = isph.PRECONDITIONER, None
     try:
-        sim = Simulation(sc, "cpu", log=lambda m: None)
+        sim = Simulation(sc, device, log=lambda m: None)
     finally:
         isph.PRECONDITIONER = saved
     s = sim.solvers["water"]
@@ -145,10 +145,17 @@ def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
 
 
 def test_auto_picks_by_device_and_size(monkeypatch):
+    # the GPU threshold must not leak into the CPU's choice, nor the CPU's into the GPU's
+    monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CUDA", 10**9)
     monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CPU", 1000)
     assert _solver(_dam()).preconditioner == "multigrid"  # 12 x 8 x 16 = 1,536 rows
+    monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CUDA", 1)
     monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CPU", 2000)
     assert _solver(_dam()).preconditioner == "jacobi"
+    if wp.get_cuda_device_count():
+        assert _solver(_dam(), "cuda:0").preconditioner == "multigrid"
+        monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CUDA", 2000)
+        assert _solver(_dam(), "cuda:0").preconditioner == "jacobi"
 
 
 def test_bad_preconditioner_is_a_config_error():

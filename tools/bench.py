@@ -209,14 +209,23 @@ def coupled_bytes_per_step(counts: dict, substeps: int, cg_iterations: float) ->
 def kernel_profile(sim, steps: int = 2) -> dict:
     """GPU time of each kernel (and memset, memcpy, graph) over ``steps`` eager outer steps, from Warp's
     CUDA activity timing: {name: {"ms_per_step": ..., "calls_per_step": ...}}, largest first. Eager
-    launches, so per-node launch gaps of the captured graph are not in these times."""
+    launches (the solvers' graphs off meanwhile), so per-node launch gaps of a captured graph are not in
+    these times."""
     if not wp.get_device(sim.device).is_cuda:
         return {}
-    wp.synchronize_device(sim.device)
-    wp.timing_begin()
-    for _ in range(steps):
-        sim.step()
-    res = wp.timing_end()
+    # the solvers' own step graphs off too, so that their kernels show one by one
+    graphs = [(s, s.use_graph) for s in sim.solvers.values() if getattr(s, "use_graph", False)]
+    for s, _ in graphs:
+        s.use_graph = False
+    try:
+        wp.synchronize_device(sim.device)
+        wp.timing_begin()
+        for _ in range(steps):
+            sim.step()
+        res = wp.timing_end()
+    finally:
+        for s, flag in graphs:
+            s.use_graph = flag
     agg: dict = {}
     for r in res:
         a = agg.setdefault(r.name, [0.0, 0])
@@ -261,8 +270,8 @@ def _bench_scene_run(sim, sc, device, scene, resolution, sim_time, name, t_build
     _sync(device)
     wall = time.perf_counter() - t0
     trip = sim.check_guard()
-    # the state after the timed steps: variants that must not change the result (stream overlap, kernel
-    # variants) give the same digest where the run is deterministic
+    # the state after the timed steps: variants that must not change the result (kernel variants) give the
+    # same digest where the run is deterministic
     digest = state_digest(sim)
     water = sim.solvers.get("water")
     cg_it = None
@@ -279,7 +288,7 @@ def _bench_scene_run(sim, sc, device, scene, resolution, sim_time, name, t_build
                 bytes_per_particle=sim.device_bytes() / max(particles, 1), stage_share=shares,
                 build_s=t_build, diverged=trip is not None, cg_iterations_mean=cg_it, variant=variant,
                 cg_impl=getattr(water, "cg_impl", None), ppe_preconditioner=getattr(water, "preconditioner", None),
-                overlap=bool(getattr(sim.solvers.get("coupling"), "overlap", False)), state_digest=digest,
+                state_digest=digest,
                 bytes_per_particle_step_est=bytes_step / max(particles, 1),
                 roofline_bytes_per_s=bytes_step * n / wall, roofline_fraction=None,
                 **({"kernel_ms_per_step": kernels} if kernels else {}))
@@ -389,8 +398,8 @@ def main(argv=None):
     ap.add_argument("--coupled-variants", default="", help="also time: jacobi (the PPE with Jacobi-CG instead of the multigrid preconditioner), fullcheck (the DEM displacement test as "
                     "its own kernel every step), bd<N> (DEM kernels at N threads per block), warpcg (the PPE "
                     "with warp.optim.linear.cg instead of warp_sphdem.pcg), cgcg (its Chronopoulos-Gear form), fusedcg / "
-                    "persistent (its three-launch / one-launch forms), overlap / nooverlap (the water step on a second "
-                    "stream beside the DEM sub-steps, persistent CG / in sequence), contactsolve (the contact kernel with the "
+                    "persistent (its three-launch / one-launch forms), multigrid (the PPE with the multigrid "
+                    "preconditioner whatever the size), contactsolve (the contact kernel with the "
                     "toroid solve compiled in), fastmath (the contact kernel with fast_math), maxreg<N> (the contact "
                     "kernel under a __maxnreg__ cap of N registers, Warp >= 1.20), unroll<N> (the neighbour-cell sweeps "
                     "compiled with max_unroll N; 16 is Warp's default), "
@@ -455,12 +464,12 @@ def main(argv=None):
             res = "seed" if gpu else "ci"
             # the preset (10 DEM steps per contact time) and the default 20, same run; --coupled-variants
             # adds the step as it was before the fused displacement test and other DEM block sizes
-            from warp_sphdem import coupling, isph
+            from warp_sphdem import isph
 
-            # "<cg_impl>[+overlap]": the PPE solver, and whether the water step runs beside the DEM sub-steps
-            # "multigrid": the scene's default PPE (CG with the multigrid V-cycle); a CG form's name means
-            # that form with the Jacobi preconditioner built in (the code before the multigrid)
-            default_cg = "multigrid" + ("+overlap" if coupling.OVERLAP else "")
+            # "<cg_impl>": the PPE solver; "auto": the scene's default (multigrid or Jacobi-CG by size and
+            # device, isph.MULTIGRID_MIN_ROWS_*); a CG form's name: that form with the Jacobi preconditioner
+            # built in; "multigrid": CG with the multigrid V-cycle
+            default_cg = "auto"
             runs = [("", (), None, "preset", default_cg)]
             if not args.coupled_skip_n20:
                 runs.append(("-N20", ("time.dem_steps_per_contact=20",), None, "N = 20", default_cg))
@@ -483,12 +492,9 @@ def main(argv=None):
                 elif v == "persistent":
                     runs.append(("-persistent", (), None, "PPE solved by warp_sphdem.pcg's one-launch form "
                                  "(grid barrier)", "persistent"))
-                elif v == "overlap":
-                    runs.append(("-overlap", (), None, "water step on a second stream beside the DEM sub-steps "
-                                 "(persistent CG)", "persistent+overlap"))
-                elif v == "nooverlap":
-                    runs.append(("-nooverlap", (), None, "water step and DEM sub-steps in sequence",
-                                 default_cg.split("+")[0]))
+                elif v == "multigrid":
+                    runs.append(("-multigrid", (), None, "PPE solved by CG with the multigrid V-cycle",
+                                 "multigrid"))
                 elif v == "contactsolve":
                     runs.append(("-contactsolve", (), _contact_kernel(table_only=False), "contact kernel with the "
                                  "per-call toroid solve compiled in (before the table-only kernel)", default_cg))
@@ -515,20 +521,20 @@ def main(argv=None):
                                  f"DEM kernels at {v[2:]} threads per block", default_cg))
                 else:
                     raise SystemExit(f"--coupled-variants: unknown variant {v!r} (jacobi, fullcheck, bd<N>, warpcg, cgcg, "
-                                     "fusedcg, persistent, overlap, nooverlap, contactsolve, fastmath, maxreg<N>, unroll<N>, "
+                                     "fusedcg, persistent, multigrid, contactsolve, fastmath, maxreg<N>, unroll<N>, "
                                      "set:<key>=<value>)")
 
-            for tag, ov, tweak, variant, cg_impl in runs:
-                impl, _, flag = cg_impl.partition("+")
-                saved = isph.CG_IMPL, coupling.OVERLAP, isph.PRECONDITIONER
-                isph.CG_IMPL, coupling.OVERLAP = (isph.CG_IMPL if impl == "multigrid" else impl), flag == "overlap"
-                isph.PRECONDITIONER = "multigrid" if impl == "multigrid" else "jacobi"
+            for tag, ov, tweak, variant, impl in runs:
+                saved = isph.CG_IMPL, isph.PRECONDITIONER
+                if impl != "auto":
+                    isph.CG_IMPL = isph.CG_IMPL if impl == "multigrid" else impl
+                    isph.PRECONDITIONER = "multigrid" if impl == "multigrid" else "jacobi"
                 try:
                     results.append(bench_scene(device, "ground-collapse", res, 0.2 if gpu else 0.01,
                                                name=f"coupled-ground-collapse-{res}{tag}", overrides=ov,
                                                tweak=tweak, variant=variant, profile_kernels=(tag == "")))
                 finally:
-                    isph.CG_IMPL, coupling.OVERLAP, isph.PRECONDITIONER = saved
+                    isph.CG_IMPL, isph.PRECONDITIONER = saved
                 r = results[-1]
                 print(f"  {r['name']}: {r['sim_seconds_per_wall_second']:.3f} sim s / wall s "
                       f"({1.0 / r['sim_seconds_per_wall_second']:.1f} wall s per sim s), "

@@ -46,12 +46,6 @@ from .kernels import coupling as ck
 
 __all__ = ["CouplingSolver", "SATURATION_SHEPARD_RANGE"]
 
-# run the water step on a second CUDA stream beside the DEM sub-steps (the two read only the coupling
-# quantities frozen at the start of the step and write disjoint state, so the result is the same bitwise;
-# tests/test_coupling.py). Only where the PPE solve has no conditional graph node (warp_sphdem.pcg's
-# persistent form): Warp's capture_while tracks one capturing stream per graph.
-OVERLAP = False
-
 # Shepard sum of the water around a grain below which it is dry and above which it is submerged (1/2 on
 # the free surface): the saturated cohesion switches on over about one kernel radius around the water table
 SATURATION_SHEPARD_RANGE = (0.25, 0.75)
@@ -105,8 +99,6 @@ class CouplingSolver:
         r = ps.radius.numpy()[: ps.count] if ps.count else np.array([0.5 * sc.soil.diameter])
         self.d_min = float(2.0 * r.min())
         self._nw = nw
-        self.overlap = bool(OVERLAP and dev.is_cuda and getattr(water_solver, "cg_stream_safe", False))
-        self._side = wp.Stream(dev) if self.overlap else None
         self.update_porosity()
         if self.pw.count and self.ps.count:
             self._initial_pore_water()
@@ -221,16 +213,10 @@ class CouplingSolver:
     def step(self, dt: float, substeps: int = 1):
         self.prm.dt = float(dt)
         self.update_porosity()
-        if self._side is None:
-            self.water.step(dt)
-            self.soil.substeps(dt, substeps)
-            return
-        main = wp.get_stream(self.device)
-        self._side.wait_stream(main)  # fork after the coupling quantities are written
-        with wp.ScopedStream(self._side):
-            self.water.step(dt)
+        # in sequence: a second stream for the water step beside the sub-steps failed graph capture on an
+        # H100 (CUDA error 904, unjoined work when the DEM's wp.capture_if pauses the capture; bench/NOTES.md)
+        self.water.step(dt)
         self.soil.substeps(dt, substeps)
-        main.wait_stream(self._side)  # join: the guard and the next step see both phases
 
     def after_load(self):
         self.update_porosity()

@@ -6,8 +6,8 @@ One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no
    (cell = kernel radius 2.4 d);
 2. predictor: particle density, free-surface flags, eddy viscosity, v* (eq. 16);
 3. PPE: assemble eq. 19 (Laplacian eq. 14, relaxation alpha = ``water.relaxation``), solve with
-   conjugate gradients preconditioned as ``water.ppe_preconditioner`` says: "multigrid" (the default on a
-   GPU and from ``MULTIGRID_MIN_ROWS_CPU`` rows on the CPU) is ``warp.optim.linear.cg`` with one
+   conjugate gradients preconditioned as ``water.ppe_preconditioner`` says: "multigrid" (the default from
+   ``MULTIGRID_MIN_ROWS_CUDA`` rows on a GPU and ``MULTIGRID_MIN_ROWS_CPU`` on the CPU) is ``warp.optim.linear.cg`` with one
    aggregation V-cycle of :class:`~warp_sphdem.multigrid.AggregationMultigrid` as M (iterations nearly
    independent of size); "jacobi" is
    Jacobi-preconditioned conjugate gradients (:class:`~warp_sphdem.pcg.FusedCG`, three launches per
@@ -130,6 +130,12 @@ PRECONDITIONER = None  # None: the scene's water.ppe_preconditioner; set to over
 # the Jacobi iterations they save (coupled ci, 960 rows, tolerance 1e-4); from it the saving wins (dam
 # break at 1e-6, tools/multigrid_study.py: 21,296 rows 0.29 -> 0.24 s a step, 101,306 rows 3.5 -> 1.6 s)
 MULTIGRID_MIN_ROWS_CPU = 20_000
+# "auto" on a GPU: one H100, Warp 1.20.1, full step at 1e-6 (bench/gpu-NVIDIA_H100_80GB_HBM3-2026-12-17-isph*.json):
+# at 1e5 rows the V-cycle's ~20 small launches per iteration cost more than the 100 Jacobi iterations they
+# save (8.6e6 against 1.4e7 particle-steps/s; the coupled seed, 13,013 rows at 1e-4: 10.0 against 7.1
+# wall s per simulated s), at 1e6 the saving wins (2.4e7 against 1.3e7); step times linear between the two
+# sizes cross at ~2e5 rows
+MULTIGRID_MIN_ROWS_CUDA = 200_000
 
 
 def lattice_kernel_sum(h: float, d: float) -> float:
@@ -311,7 +317,7 @@ class IsphSolver:
         if pc not in ("auto",) + PRECONDITIONERS:
             raise ValueError(f"preconditioner must be one of {('auto',) + PRECONDITIONERS}, got {pc!r}")
         if pc == "auto":
-            pc = "multigrid" if dev.is_cuda or n >= MULTIGRID_MIN_ROWS_CPU else "jacobi"
+            pc = "multigrid" if n >= (MULTIGRID_MIN_ROWS_CUDA if dev.is_cuda else MULTIGRID_MIN_ROWS_CPU) else "jacobi"
         self.preconditioner = pc if self.ppe_mode == "ell" else "jacobi"
         self.mg = None
         if self.preconditioner == "multigrid":
@@ -330,8 +336,6 @@ class IsphSolver:
                  if self.mg is not None else aslinearoperator(dinv))
             self._cg = cg(A, b, x, tol=self.tol, atol=0.0, maxiter=self.maxiter, M=M,
                           check_every=self._check_every, run=False, **{_CG_GRAPH_KW: self.ppe_mode != "bsr"})
-        # no conditional graph node in the step (coupling.OVERLAP may run it on a second stream)
-        self.cg_stream_safe = self._fcg is not None and self._fcg.method == "persistent"
         self.h_water = self._water_height()
         self._graph = None
         self._graph_dt = None
