@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warp_sphdem import isph
+from warp_sphdem import isph, multigrid
 from warp_sphdem.config import SceneError, from_dict
 from warp_sphdem.schema import Scene
 from warp_sphdem.simulation import Simulation
@@ -44,9 +44,15 @@ def _solver(sc, device="cpu", steps=0):
     return s
 
 
-@pytest.fixture(scope="module")
-def dam_mg():
-    return _solver(_dam(ppe_preconditioner="multigrid"), steps=2)
+@pytest.fixture(scope="module", params=multigrid.CYCLES)
+def dam_mg(request):
+    saved, isph.MULTIGRID_CYCLE = isph.MULTIGRID_CYCLE, request.param
+    try:
+        s = _solver(_dam(ppe_preconditioner="multigrid"), steps=2)
+    finally:
+        isph.MULTIGRID_CYCLE = saved
+    assert s.mg.cycle == request.param
+    return s
 
 
 def _csr(s):
@@ -141,7 +147,10 @@ def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
     st_mg, st_j = s_mg.stats(), s_j.stats()
     assert st_mg["cg_unconverged_steps"] == 0 and st_mg["cg_residual_rel_last"] <= 1e-6
     assert st_j["cg_iterations_last"] > 25
-    assert st_mg["cg_iterations_last"] * 3 <= st_j["cg_iterations_last"]
+    # the V-cycle: at most a third of Jacobi's; the hybrid cycle (no fine smoothing pass; 17 against 34 here)
+    # at most 0.6
+    frac = {"v": 1 / 3, "hybrid": 0.6}[s_mg.mg.cycle]
+    assert st_mg["cg_iterations_last"] <= frac * st_j["cg_iterations_last"]
 
 
 def test_auto_picks_by_device_and_size(monkeypatch):

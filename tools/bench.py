@@ -407,7 +407,7 @@ def main(argv=None):
     ap.add_argument("--coupled-skip-n20", action="store_true", help="leave out the N = 20 run of the coupled scene")
     ap.add_argument("--isph-tols", default="1e-6", help="CG tolerances to time (1e-6: the validation scenes')")
     ap.add_argument("--isph-cg", default=None, help="CG implementations to time (default: the solver's default): multigrid (Warp's CG with the "
-                    "multigrid V-cycle), "
+                    "multigrid V-cycle), hybrid (its hybrid cycle, multigrid.CYCLES), "
                     "fused, persistent, cgcg (warp_sphdem.pcg's forms), warp (warp.optim.linear.cg)")
     args = ap.parse_args(argv)
     wp.config.quiet = True

@@ -49,14 +49,17 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
     out = []
     for n in sizes:
         saved, isph.PPE_MODE = isph.PPE_MODE, ppe_mode
-        saved_cg, saved_pc = isph.CG_IMPL, isph.PRECONDITIONER
-        # "multigrid": Warp's CG with the multigrid V-cycle; any other name: that CG form with Jacobi
-        isph.PRECONDITIONER = "multigrid" if cg_impl == "multigrid" else "jacobi"
-        isph.CG_IMPL = "warp" if cg_impl == "multigrid" else cg_impl
+        saved_cg, saved_pc, saved_cyc = isph.CG_IMPL, isph.PRECONDITIONER, isph.MULTIGRID_CYCLE
+        # "multigrid" / "hybrid": Warp's CG with the multigrid V-cycle / its hybrid form (multigrid.CYCLES);
+        # any other name: that CG form with Jacobi
+        mg = cg_impl in ("multigrid", "hybrid")
+        isph.PRECONDITIONER = "multigrid" if mg else "jacobi"
+        isph.CG_IMPL = "warp" if mg else cg_impl
+        isph.MULTIGRID_CYCLE = "hybrid" if cg_impl == "hybrid" else "v"
         try:
             sim = Simulation(block_scene(n, tol=tol), device, log=lambda m: None)
         finally:
-            isph.PPE_MODE, isph.CG_IMPL, isph.PRECONDITIONER = saved, saved_cg, saved_pc
+            isph.PPE_MODE, isph.CG_IMPL, isph.PRECONDITIONER, isph.MULTIGRID_CYCLE = saved, saved_cg, saved_pc, saved_cyc
         s = sim.solvers["water"]
         dt = sim.dt
         sim.step()  # compile and warm up
@@ -83,7 +86,7 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
         tag = "" if ppe_mode == "ell" else f"{ppe_mode.replace('_', '-')}-"
         tag += "" if tol == 1e-6 else f"tol{tol:g}-"
         if s.preconditioner == "multigrid":
-            tag += "multigrid-"
+            tag += "multigrid-" if s.mg.cycle == "v" else f"multigrid-{s.mg.cycle}-"
         else:
             tag += {"fused": "", "warp": "warpcg-"}.get(s.cg_impl, f"{s.cg_impl}-") if ppe_mode == "ell" else ""
         out.append({
@@ -105,6 +108,7 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
             "cg_impl": s.cg_impl,
             "ppe_preconditioner": s.preconditioner,
             "multigrid_levels": s.mg.sizes if s.mg is not None else None,
+            "multigrid_cycle": s.mg.cycle if s.mg is not None else None,
             "stage_time_share": {k: v / tot for k, v in share.items()},
         })
         if wp.get_device(device).is_cuda and n >= 1_000_000:

@@ -17,7 +17,7 @@ timeout $(lim 90) python3 -m pytest -q tests/test_isph.py tests/test_coupling.py
 step coupled: auto, multigrid, persistent, contactsolve
 timeout $(lim 120) $B --only coupled --coupled-variants multigrid,persistent,contactsolve --tag gpu-$CARD-$D-coupled-auto 2>&1 | grep "wall s per\|failed\|Error"
 step isph: the crossover and the kernels at 4e6
-timeout $(lim 120) $B --only isph --sizes 200000,4000000 --isph-cg multigrid,fused --tag gpu-$CARD-$D-isph-kernels 2>&1 | grep "isph\|failed\|Error"
+timeout $(lim 120) $B --only isph --sizes 200000,4000000 --isph-cg multigrid,hybrid,fused --tag gpu-$CARD-$D-isph-kernels 2>&1 | grep "isph\|failed\|Error"
 step dem at 4e6, the current contact kernel
 timeout $(lim 90) $B --only dem --sizes 1000000,4000000 --tag gpu-$CARD-$D-dem 2>&1 | grep "dem\|failed\|Error"
 step the main job at seed, 1 simulated second, outputs on

@@ -136,6 +136,7 @@ MULTIGRID_MIN_ROWS_CPU = 20_000
 # wall s per simulated s), at 1e6 the saving wins (2.4e7 against 1.3e7); step times linear between the two
 # sizes cross at ~2e5 rows
 MULTIGRID_MIN_ROWS_CUDA = 200_000
+MULTIGRID_CYCLE = "v"  # multigrid.CYCLES: "hybrid" skips the fine smoothing passes (benchmark variant)
 
 
 def lattice_kernel_sum(h: float, d: float) -> float:
@@ -321,7 +322,7 @@ class IsphSolver:
         self.preconditioner = pc if self.ppe_mode == "ell" else "jacobi"
         self.mg = None
         if self.preconditioner == "multigrid":
-            self.mg = AggregationMultigrid(self.grid, m, dev)
+            self.mg = AggregationMultigrid(self.grid, m, dev, cycle=MULTIGRID_CYCLE)
             cg_impl = "warp"  # the fused forms have Jacobi built in; Warp's CG takes any M
         self.cg_impl = cg_impl if self.ppe_mode == "ell" else "warp"
         self._fcg = self._cg = None

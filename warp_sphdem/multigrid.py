@@ -29,12 +29,24 @@ import warp as wp
 
 from .kernels import ppe_multigrid as mgk
 
-__all__ = ["AggregationMultigrid"]
+__all__ = ["AggregationMultigrid", "CYCLES"]
+
+# "v": the V(1,1) cycle from the fine level (pre- and post-smoothing on the ELL rows: two passes over the
+# matrix per application besides CG's own product). "hybrid": the fine level's Jacobi step and the V-cycle
+# of the coarse levels added, M = w D^-1 + P V_c P^T (a sum of two symmetric positive definite operators,
+# so a valid CG preconditioner): no pass over the ELL matrix at all inside M, at the price of more
+# iterations (numpy prototype on the dam-break PPEs from a zero start, tolerance 1e-6: 29 / 34 against
+# 18 / 21 of the V-cycle at 2.1e4 / 1.0e5 rows, Jacobi 94 / 160), i.e. ~1.8x fewer passes over the fine
+# matrix per solve; bench/NOTES.md, session 9
+CYCLES = ("v", "hybrid")
 
 
 class AggregationMultigrid:
     def __init__(self, grid, n_rows: int, device, *, omega: float = 0.8, scale: float = 1.5,
-                 coarsest_cells: int = 8, coarsest_sweeps: int = 2, max_levels: int = 16):
+                 coarsest_cells: int = 8, coarsest_sweeps: int = 2, max_levels: int = 16, cycle: str = "v"):
+        if cycle not in CYCLES:
+            raise ValueError(f"cycle must be one of {CYCLES}, got {cycle!r}")
+        self.cycle = cycle
         self.device = dev = wp.get_device(device)
         self.grid = grid
         self.n = int(n_rows)
@@ -90,15 +102,17 @@ class AggregationMultigrid:
                       device=dev)
 
     def apply(self, r: wp.array, z: wp.array):
-        """z = M r, one V-cycle (r and z in rank space, distinct arrays)."""
+        """z = M r, one cycle (r and z in rank space, distinct arrays)."""
         dev, w, s = self.device, self.omega, self.scale
         cols, vals, row_len, diag, inv_diag = self._ell
         n = self.n
         lv = self.levels
-        wp.launch(mgk.fine_presmooth_residual, dim=n, inputs=[cols, vals, row_len, diag, inv_diag, w, r, self.res0],
-                  device=dev)
-        wp.launch(mgk.restrict_fine, dim=lv[0]["cells"], inputs=[self.rank_lo, self.rank_hi, self.cell_of_rank, self.res0,
-                                                                   lv[0]["r"]],
+        hybrid = self.cycle == "hybrid"
+        if not hybrid:
+            wp.launch(mgk.fine_presmooth_residual, dim=n, inputs=[cols, vals, row_len, diag, inv_diag, w, r,
+                                                                  self.res0], device=dev)
+        wp.launch(mgk.restrict_fine, dim=lv[0]["cells"], inputs=[self.rank_lo, self.rank_hi, self.cell_of_rank,
+                                                                   r if hybrid else self.res0, lv[0]["r"]],
                   device=dev)
         for f, c in zip(lv[:-1], lv[1:]):
             wp.launch(mgk.coarse_down, dim=c["cells"], inputs=[f["a"], f["inv_d"], f["dims"], w, f["r"], c["dims"],
@@ -114,6 +128,9 @@ class AggregationMultigrid:
             wp.launch(mgk.coarse_up, dim=f["cells"], inputs=[f["a"], f["inv_d"], f["dims"], w, s, f["r"], e, c["dims"],
                                                               f["x"]], device=dev)
             e = f["x"]
+        if hybrid:  # z = w D^-1 r + P e_1 (the coarse correction unscaled: 1.0 and 1.5 within one iteration)
+            wp.launch(mgk.fine_prolong, dim=n, inputs=[self.cell_of_rank, inv_diag, w, 1.0, r, e, z], device=dev)
+            return
         wp.launch(mgk.fine_prolong, dim=n, inputs=[self.cell_of_rank, inv_diag, w, s, r, e, self.y0], device=dev)
         wp.launch(mgk.fine_postsmooth, dim=n, inputs=[cols, vals, row_len, diag, inv_diag, w, r, self.y0, z],
                   device=dev)
