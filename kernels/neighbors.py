@@ -156,3 +156,56 @@ def hashgrid_count_neighbors(
             if wp.dot(d, d) <= r2:
                 n += 1
     counts[i] = n
+
+
+@wp.struct
+class NeighborList:
+    """Per-step neighbour list of the rows of one particle set (the ISPH water, in rank = cell order):
+    ``nbr[k, row]`` (slot-major, so that consecutive rows read consecutive words) holds the k-th particle
+    within the radius, ``count[row]`` how many (the row's own particle included), ``row_of_slot[slot]``
+    the row of the particle at each sorted slot of the grid it was built from."""
+    nbr: wp.array2d(dtype=wp.int32)
+    count: wp.array(dtype=wp.int32)
+    row_of_slot: wp.array(dtype=wp.int32)
+
+
+@wp.kernel
+def build_neighbor_list(
+    grid: Grid,
+    x: wp.array(dtype=wp.vec3),
+    n_rows: int,
+    radius: float,
+    nl: NeighborList,
+    overflow: wp.array(dtype=wp.int32),
+):
+    """Every particle j with |x_i - x_j| < ``radius`` (strict, itself included) for each particle
+    i < ``n_rows``, in the order of the 27-cell walk (dz, dy, dx, slot): a sweep over the list visits the
+    pairs in the order its grid walk did, so its sums are the same bitwise. Overflow: the count is capped
+    at the capacity and ``overflow`` = [1, largest count] (read by the solver's check)."""
+    slot = wp.tid()
+    i = grid.sorted_ids[slot]
+    if i >= n_rows:
+        return
+    row = nl.row_of_slot[slot]
+    cap = nl.nbr.shape[0]
+    xi = x[i]
+    r2max = radius * radius
+    n = int(0)
+    c = grid_cell(grid, xi)
+    for dz in range(-1, 2):
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                cid = grid_cell_id(grid, c, dx, dy, dz)
+                if cid >= 0:
+                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
+                        j = grid.sorted_ids[k]
+                        d = xi - x[j]
+                        if wp.dot(d, d) < r2max:
+                            if n < cap:
+                                nl.nbr[n, row] = j
+                            n += 1
+    if n > cap:
+        wp.atomic_max(overflow, 0, 1)
+        wp.atomic_max(overflow, 1, n)
+        n = cap
+    nl.count[row] = n

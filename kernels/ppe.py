@@ -35,7 +35,7 @@ from . import GRID_LOOP_MAX_UNROLL
 # forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
 wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
 
-from .neighbors import Grid, grid_cell, grid_cell_id
+from .neighbors import Grid, NeighborList, grid_cell, grid_cell_id
 from .sph_kernel import (SphParams, bspline_w, divergence_pair, grad_w, inertial_coefficient,
                          laplacian_coefficient, wall_mass_seen, wall_pressure_offset)
 
@@ -145,6 +145,7 @@ def wall_pressure_extrapolate(
 @wp.kernel
 def ppe_assemble(
     grid: Grid,
+    nl: NeighborList,
     prm: SphParams,
     x_all: wp.array(dtype=wp.vec3),
     wall_normal: wp.array(dtype=wp.vec3),
@@ -184,38 +185,33 @@ def ppe_assemble(
     div = float(0.0)
     wall = float(0.0)
     extrapolated = wall_mode[0] != 0
-    c = grid_cell(grid, xi)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        if j != i:
-                            xij = xi - x_all[j]
-                            if wp.dot(xij, xij) < r2max:
-                                if j < prm.n_fluid:
-                                    cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
-                                    kii -= cij
-                                    kff -= cij
-                                    div += divergence_pair(vi, v_star[j], mass[j], rho_i, grad_w(xij, prm.h))
-                                else:
-                                    # walls carry the water's v*: no divergence share; the Neumann offset
-                                    # of the mirrored pressure goes to b
-                                    cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
-                                    if extrapolated:
-                                        # known P_w (eq. 27 of Adami et al. 2012): diagonal and b
-                                        kii -= cij
-                                        wall -= cij * wall_p[j - prm.n_fluid]
-                                    else:
-                                        off = wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid], vi,
-                                                                   prm.gravity, prm.rho_f, dt, 0, eps)
-                                        # P_w = P_i + off, unclamped: above the water line that is
-                                        # negative, the linear extension of the hydrostatic field, so a
-                                        # linear P satisfies the truncated rows near the surface (a
-                                        # P_w = 0 there acts as a second free surface and pulls P down)
-                                        wall -= cij * off
+    row = nl.row_of_slot[slot]
+    for k in range(nl.count[row]):
+        j = nl.nbr[k, row]
+        if j != i:
+            xij = xi - x_all[j]
+            if wp.dot(xij, xij) < r2max:
+                if j < prm.n_fluid:
+                    cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
+                    kii -= cij
+                    kff -= cij
+                    div += divergence_pair(vi, v_star[j], mass[j], rho_i, grad_w(xij, prm.h))
+                else:
+                    # walls carry the water's v*: no divergence share; the Neumann offset
+                    # of the mirrored pressure goes to b
+                    cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
+                    if extrapolated:
+                        # known P_w (eq. 27 of Adami et al. 2012): diagonal and b
+                        kii -= cij
+                        wall -= cij * wall_p[j - prm.n_fluid]
+                    else:
+                        off = wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid], vi,
+                                                   prm.gravity, prm.rho_f, dt, 0, eps)
+                        # P_w = P_i + off, unclamped: above the water line that is
+                        # negative, the linear extension of the hydrostatic field, so a
+                        # linear P satisfies the truncated rows near the surface (a
+                        # P_w = 0 there acts as a second free surface and pulls P down)
+                        wall -= cij * off
     src = inertial_coefficient(eps) / eps * (prm.rho_f / dt * div
                                               + prm.relaxation * density_error(rho_i, eps * prm.rho_f) / (dt * dt))
     rhs[i] = -src + wall
@@ -302,6 +298,7 @@ def fluid_ranks(grid: Grid, n_fluid: int, rank_scan: wp.array(dtype=wp.int32), r
 @wp.kernel
 def ppe_assemble_ell(
     grid: Grid,
+    nl: NeighborList,
     prm: SphParams,
     x_all: wp.array(dtype=wp.vec3),
     mass: wp.array(dtype=float),
@@ -327,25 +324,20 @@ def ppe_assemble_ell(
         xi = x_all[i]
         rho_i = density[i]
         r2max = prm.radius * prm.radius
-        c = grid_cell(grid, xi)
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                for dx in range(-1, 2):
-                    cid = grid_cell_id(grid, c, dx, dy, dz)
-                    if cid >= 0:
-                        for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                            j = grid.sorted_ids[k]
-                            if j != i and j < prm.n_fluid:
-                                if dirichlet[j] == 0:
-                                    xij = xi - x_all[j]
-                                    if wp.dot(xij, xij) < r2max:
-                                        if n < capacity:
-                                            cols[n, r] = rank_of[j]
-                                            vals[n, r] = laplacian_coefficient(xij, mass[j], rho_i, density[j],
-                                                                               prm.h, prm.eta2)
-                                            n += 1
-                                        else:
-                                            wp.atomic_max(overflow, 0, 1)
+        row = nl.row_of_slot[slot]
+        for k in range(nl.count[row]):
+            j = nl.nbr[k, row]
+            if j != i and j < prm.n_fluid:
+                if dirichlet[j] == 0:
+                    xij = xi - x_all[j]
+                    if wp.dot(xij, xij) < r2max:
+                        if n < capacity:
+                            cols[n, r] = rank_of[j]
+                            vals[n, r] = laplacian_coefficient(xij, mass[j], rho_i, density[j],
+                                                               prm.h, prm.eta2)
+                            n += 1
+                        else:
+                            wp.atomic_max(overflow, 0, 1)
     row_len[r] = n
 
 

@@ -17,7 +17,7 @@ from . import GRID_LOOP_MAX_UNROLL
 wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
 
 from .guard import Boundary, face_open, in_outlet
-from .neighbors import Grid, grid_cell, grid_cell_id
+from .neighbors import Grid, NeighborList
 from .sph_kernel import (SphParams, corrected_gradient, correction_moment_pair, gradient_difference_pair,
                          gradient_pair, grad_w, inertial_coefficient, wall_mass_seen, wall_pressure_offset)
 
@@ -47,6 +47,7 @@ def keep_inside(b: Boundary, x: wp.vec3, v: wp.vec3, gap: float):
 @wp.kernel
 def correct_and_move(
     grid: Grid,
+    nl: NeighborList,
     prm: SphParams,
     x_all: wp.array(dtype=wp.vec3),
     wall_normal: wp.array(dtype=wp.vec3),
@@ -83,33 +84,28 @@ def correct_and_move(
     bm = wp.mat33(0.0)
     wall_vol = m_wall / (eps * prm.rho_f)  # d^3: the wall lattice's volume per particle
     extrapolated = wall_mode[0] != 0
-    c = grid_cell(grid, xi)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        if j != i:
-                            xij = xi - x_all[j]
-                            if wp.dot(xij, xij) < r2max:
-                                gw = grad_w(xij, prm.h)
-                                if j < prm.n_fluid:
-                                    pj = pressure[j]
-                                    vol_j = mass[j] / density[j]
-                                    gp += gradient_pair(p_i, pj, mass[j], rho_i, density[j], gw)
-                                else:
-                                    if extrapolated:
-                                        pj = wall_p[j - prm.n_fluid]
-                                    else:
-                                        pj = p_i + wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid],
-                                                                        vs, prm.gravity, prm.rho_f, dt,
-                                                                        free_surface[i], eps)
-                                    vol_j = wall_vol
-                                    gp += gradient_pair(p_i, pj, m_wall, rho_i, rho_i, gw)
-                                raw += gradient_difference_pair(p_i, pj, vol_j, gw)
-                                bm += correction_moment_pair(xij, vol_j, gw)
+    row = nl.row_of_slot[slot]
+    for k in range(nl.count[row]):
+        j = nl.nbr[k, row]
+        if j != i:
+            xij = xi - x_all[j]
+            if wp.dot(xij, xij) < r2max:
+                gw = grad_w(xij, prm.h)
+                if j < prm.n_fluid:
+                    pj = pressure[j]
+                    vol_j = mass[j] / density[j]
+                    gp += gradient_pair(p_i, pj, mass[j], rho_i, density[j], gw)
+                else:
+                    if extrapolated:
+                        pj = wall_p[j - prm.n_fluid]
+                    else:
+                        pj = p_i + wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid],
+                                                        vs, prm.gravity, prm.rho_f, dt,
+                                                        free_surface[i], eps)
+                    vol_j = wall_vol
+                    gp += gradient_pair(p_i, pj, m_wall, rho_i, rho_i, gw)
+                raw += gradient_difference_pair(p_i, pj, vol_j, gw)
+                bm += correction_moment_pair(xij, vol_j, gw)
     # eq. 13's rho_i prefactor reads eps rho_f in a bed; eq. 17 has rho_f: divide by rho_i / eps (= rho_f
     # at the bed's apparent density), else the pressure force is 1/eps too large there and the projection
     # leaves div v_bar = (1 - 1/eps) div v_bar*

@@ -21,7 +21,7 @@ from . import GRID_LOOP_MAX_UNROLL
 # forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
 wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
 
-from .neighbors import Grid, grid_cell, grid_cell_id
+from .neighbors import Grid, NeighborList
 from .sph_kernel import (SphParams, bspline_w, effective_viscosity, grad_w, inertial_coefficient,
                          laplacian_coefficient, smagorinsky_viscosity, wall_mass_seen)
 
@@ -48,6 +48,7 @@ def reset_surface_counters(fs_count: wp.array(dtype=wp.int32), pin: wp.array(dty
 @wp.kernel
 def density_and_surface(
     grid: Grid,
+    nl: NeighborList,
     prm: SphParams,
     x_all: wp.array(dtype=wp.vec3),
     active: wp.array(dtype=wp.int32),
@@ -73,26 +74,21 @@ def density_and_surface(
     m_wall = wall_mass_seen(prm.wall_mass, porosity[i])
     rho_sum = float(0.0)
     gv = wp.mat33(0.0)
-    c = grid_cell(grid, xi)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        xij = xi - x_all[j]
-                        r2 = wp.dot(xij, xij)
-                        if r2 < r2max:
-                            mj = m_wall
-                            vj = wp.vec3(0.0, 0.0, 0.0)
-                            if j < prm.n_fluid:
-                                mj = mass[j]
-                                vj = v[j]
-                            rho_sum += mj * bspline_w(wp.sqrt(r2), prm.h)
-                            if prm.turbulence != 0 and j != i:
-                                # volume m_j / rho_f: the strain rate needs no density of this pass
-                                gv += wp.outer(vj - vi, grad_w(xij, prm.h)) * (mj / prm.rho_f)
+    row = nl.row_of_slot[slot]
+    for k in range(nl.count[row]):
+        j = nl.nbr[k, row]
+        xij = xi - x_all[j]
+        r2 = wp.dot(xij, xij)
+        if r2 < r2max:
+            mj = m_wall
+            vj = wp.vec3(0.0, 0.0, 0.0)
+            if j < prm.n_fluid:
+                mj = mass[j]
+                vj = v[j]
+            rho_sum += mj * bspline_w(wp.sqrt(r2), prm.h)
+            if prm.turbulence != 0 and j != i:
+                # volume m_j / rho_f: the strain rate needs no density of this pass
+                gv += wp.outer(vj - vi, grad_w(xij, prm.h)) * (mj / prm.rho_f)
     rho = rho_sum * prm.density_scale
     density[i] = rho
     ratio = rho / (porosity[i] * prm.rho_f)
@@ -111,6 +107,7 @@ def density_and_surface(
 @wp.kernel
 def predict_velocity(
     grid: Grid,
+    nl: NeighborList,
     prm: SphParams,
     x_all: wp.array(dtype=wp.vec3),
     active: wp.array(dtype=wp.int32),
@@ -138,22 +135,17 @@ def predict_velocity(
     m_wall = wall_mass_seen(prm.wall_mass, eps)
     r2max = prm.radius * prm.radius
     lap = wp.vec3(0.0, 0.0, 0.0)
-    c = grid_cell(grid, xi)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        if j != i:
-                            xij = xi - x_all[j]
-                            if wp.dot(xij, xij) < r2max:
-                                if j < prm.n_fluid:
-                                    cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
-                                    lap += (vi - v[j]) * cij
-                                else:
-                                    cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
-                                    lap += vi * cij
+    row = nl.row_of_slot[slot]
+    for k in range(nl.count[row]):
+        j = nl.nbr[k, row]
+        if j != i:
+            xij = xi - x_all[j]
+            if wp.dot(xij, xij) < r2max:
+                if j < prm.n_fluid:
+                    cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
+                    lap += (vi - v[j]) * cij
+                else:
+                    cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
+                    lap += vi * cij
     nu_e = effective_viscosity(prm.nu_w, nu_t[i], eps)
     v_star[i] = vi + (prm.gravity + lap * nu_e - resistance[i]) * (eps * dt / inertial_coefficient(eps))

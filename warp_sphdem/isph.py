@@ -102,6 +102,7 @@ from .grid import NeighborGrid
 from .multigrid import AggregationMultigrid
 from .pcg import FusedCG
 from .kernels import guard
+from .kernels import neighbors as nbk
 from .kernels import ppe as ppek
 from .kernels import sph_corrector as corr
 from .kernels import sph_predictor as pred
@@ -113,7 +114,8 @@ __all__ = ["IsphSolver", "wall_particles", "lattice_kernel_sum", "KERNEL_RADIUS_
 KERNEL_RADIUS_FACTOR = 2.4  # kernel support radius / initial spacing d (paper section 3.2)
 WALL_LAYERS = 3  # 3 d > 2.4 d: a full support even for water pressed 0.5 d into the wall layer
 DT_LIMIT_FACTOR = 2.0  # dt_limit = 2 x dt_suggested (CFL up to 2 time.cfl, viscous up to 2 time.viscous_number)
-ELL_CAPACITY = 96  # stored off-diagonals per row; 2.4 d holds ~57 lattice neighbours
+# neighbour-list entries per water particle by default (``water.neighbor_capacity``): 2.4 d holds 57
+# particles of the initial lattice, itself included; the ELL rows store at most one fewer off-diagonals
 CORRECTION_DET_MIN = 0.05  # det B_i below which grad P stays uncorrected (a half support has det ~ 0.5)
 PPE_MODE = "ell"  # see the module docstring
 WALL_PASSES = 1  # PPE solves per step, each with wall pressures extrapolated from the last P (docstring)
@@ -282,22 +284,33 @@ class IsphSolver:
         self.wall_passes = WALL_PASSES
         self.extrapolate_walls = w.wall_pressure == "extrapolated"
         self.ranked = self.ppe_mode in ("ell", "bsr")
-        self._ranked_arrays = []
+        # the water in cell order (rank), every step: the neighbour list's rows and the PPE's
+        t = max(tot, 1)
+        self.slot_flag = wp.zeros(t, dtype=wp.int32, device=dev)
+        self.slot_rank = wp.zeros(t, dtype=wp.int32, device=dev)
+        self.rank_of = wp.zeros(m, dtype=wp.int32, device=dev)
+        self.perm = wp.array(np.arange(m, dtype=np.int32), dtype=wp.int32, device=dev)
+        # per-step neighbour list of the water (kernels.neighbors.build_neighbor_list): the sweeps of the
+        # predictor, the PPE assembly and the corrector walk ~57 listed neighbours instead of the ~370
+        # candidates of 27 cells
+        self.nl_capacity = int(w.neighbor_capacity)
+        nl = nbk.NeighborList()
+        nl.nbr = wp.zeros((self.nl_capacity, m), dtype=wp.int32, device=dev)
+        nl.count = wp.zeros(m, dtype=wp.int32, device=dev)
+        nl.row_of_slot = self.slot_rank
+        self.nl = nl
+        self.nl_overflow = wp.zeros(2, dtype=wp.int32, device=dev)
+        self._ranked_arrays = [self.slot_flag, self.slot_rank, self.rank_of, self.perm, nl.nbr, nl.count,
+                               self.nl_overflow]
         if self.ranked:
-            t = max(tot, 1)
-            self.slot_flag = wp.zeros(t, dtype=wp.int32, device=dev)
-            self.slot_rank = wp.zeros(t, dtype=wp.int32, device=dev)
-            self.rank_of = wp.zeros(m, dtype=wp.int32, device=dev)
-            self.perm = wp.array(np.arange(m, dtype=np.int32), dtype=wp.int32, device=dev)
             self.rhs_r = wp.zeros(m, dtype=float, device=dev)
             self.diag_r = wp.ones(m, dtype=float, device=dev)
             self.inv_diag_r = wp.ones(m, dtype=float, device=dev)
             self.x_r = wp.zeros(m, dtype=float, device=dev)
-            self.ell_cols = wp.zeros((ELL_CAPACITY, m), dtype=wp.int32, device=dev)
-            self.ell_vals = wp.zeros((ELL_CAPACITY, m), dtype=float, device=dev)
+            self.ell_cols = wp.zeros((self.nl_capacity, m), dtype=wp.int32, device=dev)
+            self.ell_vals = wp.zeros((self.nl_capacity, m), dtype=float, device=dev)
             self.ell_len = wp.zeros(m, dtype=wp.int32, device=dev)
-            self._ranked_arrays = [self.slot_flag, self.slot_rank, self.rank_of, self.perm, self.rhs_r, self.diag_r,
-                                   self.inv_diag_r, self.x_r]
+            self._ranked_arrays += [self.rhs_r, self.diag_r, self.inv_diag_r, self.x_r]
 
         self.tol = float(w.ppe_tolerance)
         self.maxiter = int(w.ppe_max_iterations)
@@ -305,7 +318,7 @@ class IsphSolver:
         self.bsr = None
         if self.ppe_mode == "bsr":
             self.bsr = bsr_zeros(m, m, block_type=wp.float32, device=dev)
-            nt = m * (ELL_CAPACITY + 1)
+            nt = m * (self.nl_capacity + 1)
             self.t_rows = wp.zeros(nt, dtype=wp.int32, device=dev)
             self.t_cols = wp.zeros(nt, dtype=wp.int32, device=dev)
             self.t_vals = wp.zeros(nt, dtype=float, device=dev)
@@ -390,13 +403,19 @@ class IsphSolver:
             wp.launch(guard.outlet_cover, dim=c1 - c0, inputs=[self.sim.outlet_open, c0, self.active_all],
                       device=self.device)
         self.grid.build(self.x_all, self.active_all, self.total)
+        g = self.grid.view
+        self._launch(ppek.fluid_flags, [g, self.prm.n_fluid, self.slot_flag])
+        wp.utils.array_scan(self.slot_flag, self.slot_rank, inclusive=False)
+        self._launch(ppek.fluid_ranks, [g, self.prm.n_fluid, self.slot_rank, self.rank_of, self.perm])
+        self._launch(nbk.build_neighbor_list, [g, self.x_all, self.prm.n_fluid, self.radius, self.nl,
+                                               self.nl_overflow])
 
     def stage_predictor(self, dt: float):
         p, f, g = self.p, self.p.fields, self.grid.view
         wp.launch(pred.reset_surface_counters, dim=1, inputs=[self.fs_count, self.pin], device=self.device)
-        self._launch(pred.density_and_surface, [g, self.prm, self.x_all, p.active, p.mass, f["porosity"], p.v,
+        self._launch(pred.density_and_surface, [g, self.nl, self.prm, self.x_all, p.active, p.mass, f["porosity"], p.v,
                                                 f["density"], f["free_surface"], f["nu_t"], self.fs_count, self.pin])
-        self._launch(pred.predict_velocity, [g, self.prm, self.x_all, p.active, p.mass, f["porosity"],
+        self._launch(pred.predict_velocity, [g, self.nl, self.prm, self.x_all, p.active, p.mass, f["porosity"],
                                              f["resistance"], p.v, f["density"], f["nu_t"], float(dt), self.v_star])
 
     def stage_ppe(self, dt: float):
@@ -404,11 +423,8 @@ class IsphSolver:
         wp.launch(ppek.mark_dirichlet, dim=self.n, inputs=[self.prm, p.active, f["free_surface"], self.fs_count,
                                                            self.pin, self.dirichlet], device=self.device)
         if self.ranked:
-            self._launch(ppek.fluid_flags, [g, self.prm.n_fluid, self.slot_flag])
-            wp.utils.array_scan(self.slot_flag, self.slot_rank, inclusive=False)
-            self._launch(ppek.fluid_ranks, [g, self.prm.n_fluid, self.slot_rank, self.rank_of, self.perm])
-            self._launch(ppek.ppe_assemble_ell, [g, self.prm, self.x_all, p.mass, f["density"], self.dirichlet,
-                                                 self.rank_of, ELL_CAPACITY, self.ell_cols, self.ell_vals,
+            self._launch(ppek.ppe_assemble_ell, [g, self.nl, self.prm, self.x_all, p.mass, f["density"], self.dirichlet,
+                                                 self.rank_of, self.nl_capacity, self.ell_cols, self.ell_vals,
                                                  self.ell_len, self.overflow])
         for _ in range(self.wall_passes):
             self._solve_once(dt)
@@ -424,7 +440,7 @@ class IsphSolver:
             self._launch(ppek.wall_pressure_extrapolate, [g, self.prm, self.x_all, self.wall_normal, p.active,
                                                           f["porosity"], f["pressure"], f["free_surface"],
                                                           self.v_star, float(dt), self.wall_p])
-        self._launch(ppek.ppe_assemble, [g, self.prm, self.x_all, self.wall_normal, p.mass, f["porosity"],
+        self._launch(ppek.ppe_assemble, [g, self.nl, self.prm, self.x_all, self.wall_normal, p.mass, f["porosity"],
                                          f["density"], self.v_star, float(dt), self.dirichlet, self.have_p,
                                          self.wall_mode, self.wall_p, f["pressure"],
                                          self.rhs, self.diag, self.inv_diag])
@@ -434,7 +450,7 @@ class IsphSolver:
                                                               self.inv_diag_r, self.x_r], device=self.device)
             if self.bsr is not None:
                 wp.launch(ppek.ell_to_triplets, dim=self.n, inputs=[self.ell_cols, self.ell_vals, self.ell_len,
-                                                                    self.diag_r, ELL_CAPACITY, self.t_rows,
+                                                                    self.diag_r, self.nl_capacity, self.t_rows,
                                                                     self.t_cols, self.t_vals], device=self.device)
                 bsr_set_from_triplets(self.bsr, self.t_rows, self.t_cols, self.t_vals, prune_numerical_zeros=True)
         if self.mg is not None:
@@ -464,7 +480,7 @@ class IsphSolver:
 
     def stage_corrector(self, dt: float):
         p, f, g = self.p, self.p.fields, self.grid.view
-        self._launch(corr.correct_and_move, [g, self.prm, self.x_all, self.wall_normal, p.active, p.mass,
+        self._launch(corr.correct_and_move, [g, self.nl, self.prm, self.x_all, self.wall_normal, p.active, p.mass,
                                              f["porosity"], f["density"], f["pressure"], f["free_surface"], self.v_star,
                                              self.wall_mode, self.wall_p, float(dt), self.sim.boundary,
                                              self.wall_gap, p.v, p.x])
@@ -526,6 +542,19 @@ class IsphSolver:
         return K, self.rhs.numpy()[:n].astype(np.float64)
 
     # ---- reporting --------------------------------------------------------------------------------------
+    def check(self):
+        """Raise :class:`~warp_sphdem.dem.ContactOverflow` if a neighbour-list build found more particles
+        within the kernel radius than ``water.neighbor_capacity`` entries (host sync; the simulation calls it
+        with the guard's check)."""
+        from .dem import ContactOverflow
+
+        ov = self.nl_overflow.numpy()
+        if ov[0]:
+            raise ContactOverflow(
+                f"{self.sim.scene.scene.name}: water.neighbor_capacity: {self.nl_capacity} neighbour-list "
+                f"entries overflowed (a water particle had {int(ov[1])} particles within the kernel radius, "
+                f"by step {self.sim.step_count}); allowed: 16 .. 512, set at least {int(ov[1])}")
+
     def stats(self) -> dict:
         si = self.stats_i.numpy()
         sf = self.stats_f.numpy()
@@ -556,8 +585,9 @@ class IsphSolver:
         arrs = [self.x_all, self.active_all, self.wall_normal, self.v_star, self.rhs, self.diag, self.inv_diag,
                 self.dirichlet, self.fs_count, self.pin, self.have_p, self.stats_i, self.stats_f, self.overflow,
                 self.wall_mode, self.wall_p]
+        arrs += self._ranked_arrays
         if self.ell_cols is not None:
-            arrs += [self.ell_cols, self.ell_vals, self.ell_len] + self._ranked_arrays
+            arrs += [self.ell_cols, self.ell_vals, self.ell_len]
         total = sum(int(a.capacity) for a in arrs) + int(self.grid.bytes)
         if self.mg is not None:
             total += self.mg.bytes()

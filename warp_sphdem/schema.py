@@ -145,6 +145,10 @@ class Water:
     relaxation: float = F(0.01, lo=0.0, hi=1.0, doc="stabilised-ISPH density relaxation alpha (eq. 19)")
     ppe_tolerance: float = F(1e-6, lo=1e-12, hi=1e-1, doc="CG relative residual tolerance")
     ppe_max_iterations: int = F(500, lo=1, hi=100000)
+    neighbor_capacity: int = F(80, lo=16, hi=512,
+                               doc="neighbour-list entries per water particle (particles within the kernel "
+                                   "radius 2.4 d, itself included: 57 on the initial lattice); a run that "
+                                   "exceeds it stops and names the count it needed")
     ppe_preconditioner: str = F("auto", choices=("auto", "multigrid", "jacobi"),
                                 doc="CG preconditioner of the PPE: 'multigrid' one aggregation V-cycle over the "
                                     "neighbour grid's cells (warp_sphdem/multigrid.py), 'jacobi' the diagonal, "
