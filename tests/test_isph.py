@@ -295,3 +295,42 @@ def test_free_surface_flags_the_top_layer_only():
     top = z > z.max() - 0.5 * d
     assert fs[top].all()
     assert not fs[z < z.max() - 1.5 * d].any()
+
+
+def test_neighbor_list_is_every_particle_within_the_kernel_radius():
+    """The water's per-step list against brute force: for each water particle, exactly the water and wall
+    particles closer than 2.4 d (itself included), each once, in the row of its cell-order rank."""
+    d = 0.01
+    sc = _box_scene(["x-", "x+", "y-", "z-"], [0.08, 0.06, 0.06], [0.1, 0.06, 0.1], d=d)
+    sim = Simulation(sc, "cpu", log=lambda m: None)
+    s = sim.solvers["water"]
+    for _ in range(3):  # moved off the lattice, so distances near the radius occur
+        s.step(sim.dt)
+    s.stage_neighbors()
+    n, tot = s.n, s.total
+    x = s.x_all.numpy()[:tot]
+    act = s.active_all.numpy()[:tot] != 0
+    rank = s.rank_of.numpy()[:n]
+    nbr, cnt = s.nl.nbr.numpy(), s.nl.count.numpy()
+    assert sorted(rank) == list(range(n))
+    d2 = ((x[:n, None, :] - x[None, :, :]) ** 2).sum(-1)  # float64 beside the kernel's float32
+    r2 = s.radius ** 2
+    for i in range(n):
+        row = nbr[: cnt[rank[i]], rank[i]]
+        assert len(set(row.tolist())) == len(row) and i in row
+        want = set(np.nonzero((d2[i] < r2) & act)[0].tolist())
+        got = set(row.tolist())
+        # pairs within float32 round-off of the radius may fall either way
+        edge = set(np.nonzero(np.abs(d2[i] - r2) < 1e-5 * r2)[0].tolist())
+        assert want - edge <= got <= want | edge
+    assert 40 <= cnt[:n].mean() <= 60 and not s.nl_overflow.numpy()[0]
+
+
+def test_neighbor_list_overflow_stops_the_run_naming_the_key():
+    from warp_sphdem.dem import ContactOverflow
+
+    sc = _box_scene(["x-", "x+", "y-", "z-"], [0.05, 0.05, 0.05], [0.1, 0.06, 0.1], d=0.01, neighbor_capacity=20)
+    sim = Simulation(sc, "cpu", log=lambda m: None)
+    sim.step()
+    with pytest.raises(ContactOverflow, match=r"water.neighbor_capacity: 20 .* set at least (\d+)"):
+        sim.check_guard()
