@@ -173,14 +173,16 @@ def test_bad_preconditioner_is_a_config_error():
 
 
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
-def test_multigrid_on_cuda_in_the_step_graph_matches_the_cpu():
+@pytest.mark.parametrize("cycle", multigrid.CYCLES)
+def test_multigrid_on_cuda_in_the_step_graph_matches_the_cpu(monkeypatch, cycle):
     """The whole step captured in one CUDA graph (the cycle inside Warp's capture_while CG) gives the CPU's
-    pressures and iteration counts."""
+    pressures and iteration counts, for each cycle (forced: the default differs by device)."""
+    monkeypatch.setattr(isph, "MULTIGRID_CYCLE", cycle)
     out = {}
     for dev in ("cpu", "cuda:0"):
         sim = Simulation(_dam(ppe_preconditioner="multigrid"), dev, log=lambda m: None)
         s = sim.solvers["water"]
-        assert s.preconditioner == "multigrid"
+        assert s.preconditioner == "multigrid" and s.mg.cycle == cycle
         for _ in range(3):
             s.step(sim.dt)
         if dev != "cpu":
@@ -190,3 +192,10 @@ def test_multigrid_on_cuda_in_the_step_graph_matches_the_cpu():
     assert st_g["cg_unconverged_steps"] == 0 and abs(st_g["cg_iterations_mean"] - st_c["cg_iterations_mean"]) <= 2
     scale = np.abs(p_c).max()
     assert scale > 0 and np.abs(p_g - p_c).max() < 1e-3 * scale
+
+
+def test_default_cycle_is_hybrid_on_the_cpu(monkeypatch):
+    monkeypatch.setattr(isph, "MULTIGRID_CYCLE", None)
+    assert _solver(_dam(ppe_preconditioner="multigrid")).mg.cycle == "hybrid"
+    if wp.get_cuda_device_count():
+        assert _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0").mg.cycle == "v"

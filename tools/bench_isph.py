@@ -55,7 +55,7 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
         mg = cg_impl in ("multigrid", "hybrid")
         isph.PRECONDITIONER = "multigrid" if mg else "jacobi"
         isph.CG_IMPL = "warp" if mg else cg_impl
-        isph.MULTIGRID_CYCLE = "hybrid" if cg_impl == "hybrid" else "v"
+        isph.MULTIGRID_CYCLE = "hybrid" if cg_impl == "hybrid" else "v"  # "multigrid": the V-cycle
         try:
             sim = Simulation(block_scene(n, tol=tol), device, log=lambda m: None)
         finally:

@@ -7,8 +7,9 @@ One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no
 2. predictor: particle density, free-surface flags, eddy viscosity, v* (eq. 16);
 3. PPE: assemble eq. 19 (Laplacian eq. 14, relaxation alpha = ``water.relaxation``), solve with
    conjugate gradients preconditioned as ``water.ppe_preconditioner`` says: "multigrid" (the default from
-   ``MULTIGRID_MIN_ROWS_CUDA`` rows on a GPU and ``MULTIGRID_MIN_ROWS_CPU`` on the CPU) is ``warp.optim.linear.cg`` with one
-   aggregation V-cycle of :class:`~warp_sphdem.multigrid.AggregationMultigrid` as M (iterations nearly
+   ``MULTIGRID_MIN_ROWS_CUDA`` rows on a GPU and ``MULTIGRID_MIN_ROWS_CPU`` on the CPU) is
+   ``warp.optim.linear.cg`` with one aggregation cycle of :class:`~warp_sphdem.multigrid.AggregationMultigrid`
+   as M (the V-cycle on a GPU, the hybrid cycle on the CPU, ``MULTIGRID_CYCLE``; iterations nearly
    independent of size); "jacobi" is
    Jacobi-preconditioned conjugate gradients (:class:`~warp_sphdem.pcg.FusedCG`, three launches per
    iteration; ``cg_impl="persistent"``: the same iteration in one launch with a grid barrier, for small
@@ -138,7 +139,10 @@ MULTIGRID_MIN_ROWS_CPU = 20_000
 # wall s per simulated s), at 1e6 the saving wins (2.4e7 against 1.3e7); step times linear between the two
 # sizes cross at ~2e5 rows
 MULTIGRID_MIN_ROWS_CUDA = 200_000
-MULTIGRID_CYCLE = "v"  # multigrid.CYCLES: "hybrid" skips the fine smoothing passes (benchmark variant)
+# multigrid.CYCLES; None: "hybrid" on the CPU (measured there, dam break at 1e-6 with the neighbour list:
+# 0.167 -> 0.135 s a step at 21,296 rows, 1.594 -> 1.037 s at 101,306, interleaved in one process), "v" on a
+# GPU, the cycle measured there (bench/NOTES.md, session 9); set it to force one (benchmarks, tests)
+MULTIGRID_CYCLE = None
 
 
 def lattice_kernel_sum(h: float, d: float) -> float:
@@ -335,7 +339,8 @@ class IsphSolver:
         self.preconditioner = pc if self.ppe_mode == "ell" else "jacobi"
         self.mg = None
         if self.preconditioner == "multigrid":
-            self.mg = AggregationMultigrid(self.grid, m, dev, cycle=MULTIGRID_CYCLE)
+            cycle = MULTIGRID_CYCLE or ("v" if dev.is_cuda else "hybrid")
+            self.mg = AggregationMultigrid(self.grid, m, dev, cycle=cycle)
             cg_impl = "warp"  # the fused forms have Jacobi built in; Warp's CG takes any M
         self.cg_impl = cg_impl if self.ppe_mode == "ell" else "warp"
         self._fcg = self._cg = None
