@@ -179,8 +179,8 @@ def build_neighbor_list(
     overflow: wp.array(dtype=wp.int32),
 ):
     """Every particle j with |x_i - x_j| < ``radius`` (strict, itself included) for each particle
-    i < ``n_rows``, in the order of the 27-cell walk (dz, dy, dx, slot): a sweep over the list visits the
-    pairs in the order its grid walk did, so its sums are the same bitwise. Overflow: the count is capped
+    i < ``n_rows``, in the order of a 27-cell walk (dz, dy, dx, slot): a sweep over the list visits the
+    pairs in the order its grid walk did before the list, so its sums are the same bitwise. Overflow: the count is capped
     at the capacity and ``overflow`` = [1, largest count] (read by the solver's check)."""
     slot = wp.tid()
     i = grid.sorted_ids[slot]
@@ -192,18 +192,18 @@ def build_neighbor_list(
     r2max = radius * radius
     n = int(0)
     c = grid_cell(grid, xi)
+    # 9 rows of three x-adjacent cells, each one contiguous range of slots: the same visiting order as
+    # the 27-cell walk of the sweeps (dz, dy, dx, slot), with a third of the cell look-ups
     for dz in range(-1, 2):
         for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        d = xi - x[j]
-                        if wp.dot(d, d) < r2max:
-                            if n < cap:
-                                nl.nbr[n, row] = j
-                            n += 1
+            rng = grid_row_range(grid, c, dy, dz)
+            for k in range(rng[0], rng[1]):
+                j = grid.sorted_ids[k]
+                d = xi - x[j]
+                if wp.dot(d, d) < r2max:
+                    if n < cap:
+                        nl.nbr[n, row] = j
+                    n += 1
     if n > cap:
         wp.atomic_max(overflow, 0, 1)
         wp.atomic_max(overflow, 1, n)
