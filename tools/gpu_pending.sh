@@ -27,11 +27,11 @@ timeout $(lim 100) $B --only coupled --coupled-variants persistent,contactsolve 
 step baseline coupled without the list
 [ -d gpu_base ] && (cd gpu_base && PYTHONPATH=$PWD:$PWD/tools:$BASEPATH timeout $(lim 50) python3 tools/bench.py --out $OUT --only coupled \
   --coupled-skip-n20 --tag gpu-$CARD-$D-base-coupled 2>&1 | grep "wall s per\|failed\|Error")
-step dem at 4e6
-timeout $(lim 60) $B --only dem --sizes 4000000 --tag gpu-$CARD-$D-dem 2>&1 | grep "dem\|failed\|Error"
 step the main job at seed, 1 simulated second, outputs on
 timeout $(lim 90) python3 -m warp_sphdem run ground-collapse --resolution seed --end-time 1 --out /tmp/gc_seed 2>&1 | tail -2
 cp /tmp/gc_seed/summary.json $OUT/ground-collapse-seed-1s-summary.json 2>/dev/null
+step dem at 4e6
+timeout $(lim 60) $B --only dem --sizes 4000000 --tag gpu-$CARD-$D-dem 2>&1 | grep "dem\|failed\|Error"
 step memory
 timeout $(lim 200) $B --only memory --tag gpu-$CARD-$D-memory 2>&1 | grep "memory\|failed\|Error"
 step done
