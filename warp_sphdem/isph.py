@@ -129,10 +129,13 @@ PRECONDITIONERS = ("multigrid", "jacobi")
 # warp.optim.linear.cg renamed use_cuda_graph to use_graph (1.20 warns, 1.24 drops the old name)
 _CG_GRAPH_KW = "use_graph" if "use_graph" in inspect.signature(cg).parameters else "use_cuda_graph"
 PRECONDITIONER = None  # None: the scene's water.ppe_preconditioner; set to override it (benchmarks, tests)
-# "auto" on the CPU: below this many rows the V-cycle's passes over the whole grid of cells cost more than
-# the Jacobi iterations they save (coupled ci, 960 rows, tolerance 1e-4); from it the saving wins (dam
-# break at 1e-6, tools/multigrid_study.py: 21,296 rows 0.29 -> 0.24 s a step, 101,306 rows 3.5 -> 1.6 s)
-MULTIGRID_MIN_ROWS_CPU = 20_000
+# "auto" on the CPU: below this many rows the cycle's passes over the whole grid of cells cost more than the
+# Jacobi iterations they save (coupled ci, 960 rows, tolerance 1e-4). With the neighbour list and the hybrid
+# cycle (session 9, `tools/bench.py --only isph --isph-cg hybrid,fused`, two runs each) the multigrid step is
+# ahead from ~4,400 rows: +7 to +18 % at 4,394 rows, +9 to +50 % at 8,192, tolerances 1e-6 and 1e-4; at 2,000
+# rows the two runs disagree (-4 / +45 %). Session 8's threshold, 20,000 rows, was for the V-cycle and the
+# 27-cell sweeps
+MULTIGRID_MIN_ROWS_CPU = 4_000
 # "auto" on a GPU: one H100, Warp 1.20.1, full step at 1e-6 (bench/gpu-NVIDIA_H100_80GB_HBM3-2026-12-17-isph*.json):
 # at 1e5 rows the V-cycle's ~20 small launches per iteration cost more than the 100 Jacobi iterations they
 # save (8.6e6 against 1.4e7 particle-steps/s; the coupled seed, 13,013 rows at 1e-4: 10.0 against 7.1
