@@ -163,7 +163,8 @@ class NeighborList:
     """Per-step neighbour list of the rows of one particle set (the ISPH water, in rank = cell order):
     ``nbr[k, row]`` (slot-major, so that consecutive rows read consecutive words) holds the k-th particle
     within the radius, ``count[row]`` how many (the row's own particle included), ``row_of_slot[slot]``
-    the row of the particle at each sorted slot of the grid it was built from."""
+    the row of the particle at each sorted slot of the grid it was built from. The sweeps that walk it do
+    not test the distance again: the build made the same float32 test on the same positions."""
     nbr: wp.array2d(dtype=wp.int32)
     count: wp.array(dtype=wp.int32)
     row_of_slot: wp.array(dtype=wp.int32)

@@ -179,7 +179,6 @@ def ppe_assemble(
     rho_i = density[i]
     eps = porosity[i]
     m_wall = wall_mass_seen(prm.wall_mass, eps)
-    r2max = prm.radius * prm.radius
     kii = float(0.0)
     kff = float(0.0)
     div = float(0.0)
@@ -190,28 +189,27 @@ def ppe_assemble(
         j = nl.nbr[k, row]
         if j != i:
             xij = xi - x_all[j]
-            if wp.dot(xij, xij) < r2max:
-                if j < prm.n_fluid:
-                    cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
+            if j < prm.n_fluid:
+                cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
+                kii -= cij
+                kff -= cij
+                div += divergence_pair(vi, v_star[j], mass[j], rho_i, grad_w(xij, prm.h))
+            else:
+                # walls carry the water's v*: no divergence share; the Neumann offset
+                # of the mirrored pressure goes to b
+                cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
+                if extrapolated:
+                    # known P_w (eq. 27 of Adami et al. 2012): diagonal and b
                     kii -= cij
-                    kff -= cij
-                    div += divergence_pair(vi, v_star[j], mass[j], rho_i, grad_w(xij, prm.h))
+                    wall -= cij * wall_p[j - prm.n_fluid]
                 else:
-                    # walls carry the water's v*: no divergence share; the Neumann offset
-                    # of the mirrored pressure goes to b
-                    cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
-                    if extrapolated:
-                        # known P_w (eq. 27 of Adami et al. 2012): diagonal and b
-                        kii -= cij
-                        wall -= cij * wall_p[j - prm.n_fluid]
-                    else:
-                        off = wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid], vi,
-                                                   prm.gravity, prm.rho_f, dt, 0, eps)
-                        # P_w = P_i + off, unclamped: above the water line that is
-                        # negative, the linear extension of the hydrostatic field, so a
-                        # linear P satisfies the truncated rows near the surface (a
-                        # P_w = 0 there acts as a second free surface and pulls P down)
-                        wall -= cij * off
+                    off = wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid], vi,
+                                               prm.gravity, prm.rho_f, dt, 0, eps)
+                    # P_w = P_i + off, unclamped: above the water line that is
+                    # negative, the linear extension of the hydrostatic field, so a
+                    # linear P satisfies the truncated rows near the surface (a
+                    # P_w = 0 there acts as a second free surface and pulls P down)
+                    wall -= cij * off
     src = inertial_coefficient(eps) / eps * (prm.rho_f / dt * div
                                               + prm.relaxation * density_error(rho_i, eps * prm.rho_f) / (dt * dt))
     rhs[i] = -src + wall
@@ -323,21 +321,18 @@ def ppe_assemble_ell(
     if dirichlet[i] == 0:
         xi = x_all[i]
         rho_i = density[i]
-        r2max = prm.radius * prm.radius
-        row = nl.row_of_slot[slot]
-        for k in range(nl.count[row]):
-            j = nl.nbr[k, row]
+        for k in range(nl.count[r]):  # r = rank_of[i] = nl.row_of_slot[slot]
+            j = nl.nbr[k, r]
             if j != i and j < prm.n_fluid:
                 if dirichlet[j] == 0:
                     xij = xi - x_all[j]
-                    if wp.dot(xij, xij) < r2max:
-                        if n < capacity:
-                            cols[n, r] = rank_of[j]
-                            vals[n, r] = laplacian_coefficient(xij, mass[j], rho_i, density[j],
-                                                               prm.h, prm.eta2)
-                            n += 1
-                        else:
-                            wp.atomic_max(overflow, 0, 1)
+                    if n < capacity:
+                        cols[n, r] = rank_of[j]
+                        vals[n, r] = laplacian_coefficient(xij, mass[j], rho_i, density[j],
+                                                           prm.h, prm.eta2)
+                        n += 1
+                    else:
+                        wp.atomic_max(overflow, 0, 1)
     row_len[r] = n
 
 

@@ -78,7 +78,6 @@ def correct_and_move(
     p_i = pressure[i]
     eps = porosity[i]
     m_wall = wall_mass_seen(prm.wall_mass, eps)
-    r2max = prm.radius * prm.radius
     gp = wp.vec3(0.0, 0.0, 0.0)
     raw = wp.vec3(0.0, 0.0, 0.0)
     bm = wp.mat33(0.0)
@@ -89,23 +88,22 @@ def correct_and_move(
         j = nl.nbr[k, row]
         if j != i:
             xij = xi - x_all[j]
-            if wp.dot(xij, xij) < r2max:
-                gw = grad_w(xij, prm.h)
-                if j < prm.n_fluid:
-                    pj = pressure[j]
-                    vol_j = mass[j] / density[j]
-                    gp += gradient_pair(p_i, pj, mass[j], rho_i, density[j], gw)
+            gw = grad_w(xij, prm.h)
+            if j < prm.n_fluid:
+                pj = pressure[j]
+                vol_j = mass[j] / density[j]
+                gp += gradient_pair(p_i, pj, mass[j], rho_i, density[j], gw)
+            else:
+                if extrapolated:
+                    pj = wall_p[j - prm.n_fluid]
                 else:
-                    if extrapolated:
-                        pj = wall_p[j - prm.n_fluid]
-                    else:
-                        pj = p_i + wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid],
-                                                        vs, prm.gravity, prm.rho_f, dt,
-                                                        free_surface[i], eps)
-                    vol_j = wall_vol
-                    gp += gradient_pair(p_i, pj, m_wall, rho_i, rho_i, gw)
-                raw += gradient_difference_pair(p_i, pj, vol_j, gw)
-                bm += correction_moment_pair(xij, vol_j, gw)
+                    pj = p_i + wall_pressure_offset(xi, x_all[j], wall_normal[j - prm.n_fluid],
+                                                    vs, prm.gravity, prm.rho_f, dt,
+                                                    free_surface[i], eps)
+                vol_j = wall_vol
+                gp += gradient_pair(p_i, pj, m_wall, rho_i, rho_i, gw)
+            raw += gradient_difference_pair(p_i, pj, vol_j, gw)
+            bm += correction_moment_pair(xij, vol_j, gw)
     # eq. 13's rho_i prefactor reads eps rho_f in a bed; eq. 17 has rho_f: divide by rho_i / eps (= rho_f
     # at the bed's apparent density), else the pressure force is 1/eps too large there and the projection
     # leaves div v_bar = (1 - 1/eps) div v_bar*

@@ -70,7 +70,6 @@ def density_and_surface(
         return
     xi = x_all[i]
     vi = v[i]
-    r2max = prm.radius * prm.radius
     m_wall = wall_mass_seen(prm.wall_mass, porosity[i])
     rho_sum = float(0.0)
     gv = wp.mat33(0.0)
@@ -79,16 +78,15 @@ def density_and_surface(
         j = nl.nbr[k, row]
         xij = xi - x_all[j]
         r2 = wp.dot(xij, xij)
-        if r2 < r2max:
-            mj = m_wall
-            vj = wp.vec3(0.0, 0.0, 0.0)
-            if j < prm.n_fluid:
-                mj = mass[j]
-                vj = v[j]
-            rho_sum += mj * bspline_w(wp.sqrt(r2), prm.h)
-            if prm.turbulence != 0 and j != i:
-                # volume m_j / rho_f: the strain rate needs no density of this pass
-                gv += wp.outer(vj - vi, grad_w(xij, prm.h)) * (mj / prm.rho_f)
+        mj = m_wall
+        vj = wp.vec3(0.0, 0.0, 0.0)
+        if j < prm.n_fluid:
+            mj = mass[j]
+            vj = v[j]
+        rho_sum += mj * bspline_w(wp.sqrt(r2), prm.h)
+        if prm.turbulence != 0 and j != i:
+            # volume m_j / rho_f: the strain rate needs no density of this pass
+            gv += wp.outer(vj - vi, grad_w(xij, prm.h)) * (mj / prm.rho_f)
     rho = rho_sum * prm.density_scale
     density[i] = rho
     ratio = rho / (porosity[i] * prm.rho_f)
@@ -133,19 +131,17 @@ def predict_velocity(
     rho_i = density[i]
     eps = porosity[i]
     m_wall = wall_mass_seen(prm.wall_mass, eps)
-    r2max = prm.radius * prm.radius
     lap = wp.vec3(0.0, 0.0, 0.0)
     row = nl.row_of_slot[slot]
     for k in range(nl.count[row]):
         j = nl.nbr[k, row]
         if j != i:
             xij = xi - x_all[j]
-            if wp.dot(xij, xij) < r2max:
-                if j < prm.n_fluid:
-                    cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
-                    lap += (vi - v[j]) * cij
-                else:
-                    cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
-                    lap += vi * cij
+            if j < prm.n_fluid:
+                cij = laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h, prm.eta2)
+                lap += (vi - v[j]) * cij
+            else:
+                cij = laplacian_coefficient(xij, m_wall, rho_i, rho_i, prm.h, prm.eta2)
+                lap += vi * cij
     nu_e = effective_viscosity(prm.nu_w, nu_t[i], eps)
     v_star[i] = vi + (prm.gravity + lap * nu_e - resistance[i]) * (eps * dt / inertial_coefficient(eps))

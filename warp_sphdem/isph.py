@@ -307,7 +307,7 @@ class IsphSolver:
         nl.row_of_slot = self.slot_rank
         self.nl = nl
         self.nl_overflow = wp.zeros(2, dtype=wp.int32, device=dev)
-        self._ranked_arrays = [self.slot_flag, self.slot_rank, self.rank_of, self.perm, nl.nbr, nl.count,
+        self._order_arrays = [self.slot_flag, self.slot_rank, self.rank_of, self.perm, nl.nbr, nl.count,
                                self.nl_overflow]
         if self.ranked:
             self.rhs_r = wp.zeros(m, dtype=float, device=dev)
@@ -317,7 +317,7 @@ class IsphSolver:
             self.ell_cols = wp.zeros((self.nl_capacity, m), dtype=wp.int32, device=dev)
             self.ell_vals = wp.zeros((self.nl_capacity, m), dtype=float, device=dev)
             self.ell_len = wp.zeros(m, dtype=wp.int32, device=dev)
-            self._ranked_arrays += [self.rhs_r, self.diag_r, self.inv_diag_r, self.x_r]
+            self._order_arrays += [self.rhs_r, self.diag_r, self.inv_diag_r, self.x_r]
 
         self.tol = float(w.ppe_tolerance)
         self.maxiter = int(w.ppe_max_iterations)
@@ -593,7 +593,7 @@ class IsphSolver:
         arrs = [self.x_all, self.active_all, self.wall_normal, self.v_star, self.rhs, self.diag, self.inv_diag,
                 self.dirichlet, self.fs_count, self.pin, self.have_p, self.stats_i, self.stats_f, self.overflow,
                 self.wall_mode, self.wall_p]
-        arrs += self._ranked_arrays
+        arrs += self._order_arrays
         if self.ell_cols is not None:
             arrs += [self.ell_cols, self.ell_vals, self.ell_len]
         total = sum(int(a.capacity) for a in arrs) + int(self.grid.bytes)
