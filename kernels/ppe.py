@@ -23,9 +23,9 @@ definite once Dirichlet rows exist), so conjugate gradients applies:
   (lowest index) is pinned to P = 0, i.e. pressure is gauge pressure relative to it.
 
 ``ppe_matvec`` is the matrix-free product z = alpha K x + beta y for ``warp.optim.linear.LinearOperator``;
-``ppe_assemble_ell`` stores K's off-diagonal entries per row (fixed capacity) in rank space (water particles
-numbered in cell order) for ``ell_matvec`` and for building a ``warp.sparse`` BSR matrix; the host
-measures which is faster.
+``ppe_assemble`` also stores K's off-diagonal entries per row (fixed capacity) in rank space (water
+particles numbered in cell order) for ``ell_matvec`` and for building a ``warp.sparse`` BSR matrix; the
+host measures which is faster.
 """
 
 import warp as wp
@@ -159,20 +159,42 @@ def ppe_assemble(
     wall_mode: wp.array(dtype=wp.int32),
     wall_p: wp.array(dtype=float),
     pressure: wp.array(dtype=float),
+    rank_of: wp.array(dtype=wp.int32),
+    ranked: int,
+    write_ell: int,
+    capacity: int,
+    cols: wp.array2d(dtype=wp.int32),
+    vals: wp.array2d(dtype=float),
+    row_len: wp.array(dtype=wp.int32),
+    overflow: wp.array(dtype=wp.int32),
     rhs: wp.array(dtype=float),
     diag: wp.array(dtype=float),
     inv_diag: wp.array(dtype=float),
+    x0: wp.array(dtype=float),
 ):
-    """Right-hand side b and diagonal of K (eq. 19); Dirichlet rows get b = 0, K_ii = 1, P = 0."""
+    """Right-hand side b and diagonal of K (eq. 19), and with ``write_ell`` the off-diagonal entries
+    in the same walk over the list, which shares each c_ij between the diagonal and its column: rank-space
+    rows (list row = rank), columns ranks, ELLPACK stored slot-major (``vals[s, r]``) so that consecutive
+    threads of ``ell_matvec`` read consecutive words (coalesced on a GPU; a row-major layout strides by
+    ``capacity`` words); slots past ``row_len`` are not written. Dirichlet neighbours add to K_ii only. With ``ranked`` the outputs (b, K_ii, 1/K_ii, the CG start ``x0`` from
+    the last P) go to row ``rank_of[i]``, else to row i (``x0`` is then ``pressure``). Dirichlet rows get
+    b = 0, K_ii = 1, P = 0."""
     slot = wp.tid()
     i = grid.sorted_ids[slot]
     if i >= prm.n_fluid:
         return
+    o = i
+    if ranked != 0:
+        o = rank_of[i]
+    row = nl.row_of_slot[slot]
     if dirichlet[i] != 0:
-        rhs[i] = 0.0
-        diag[i] = 1.0
-        inv_diag[i] = 1.0
+        rhs[o] = 0.0
+        diag[o] = 1.0
+        inv_diag[o] = 1.0
         pressure[i] = 0.0
+        x0[o] = 0.0
+        if write_ell != 0:
+            row_len[row] = 0
         return
     xi = x_all[i]
     vi = v_star[i]
@@ -183,8 +205,8 @@ def ppe_assemble(
     kff = float(0.0)
     div = float(0.0)
     wall = float(0.0)
+    n = int(0)
     extrapolated = wall_mode[0] != 0
-    row = nl.row_of_slot[slot]
     for k in range(nl.count[row]):
         j = nl.nbr[k, row]
         if j != i:
@@ -194,6 +216,14 @@ def ppe_assemble(
                 kii -= cij
                 kff -= cij
                 div += divergence_pair(vi, v_star[j], mass[j], rho_i, grad_w(xij, prm.h))
+                if write_ell != 0:
+                    if dirichlet[j] == 0:
+                        if n < capacity:
+                            cols[n, row] = rank_of[j]
+                            vals[n, row] = cij
+                            n += 1
+                        else:
+                            wp.atomic_max(overflow, 0, 1)
             else:
                 # walls carry the water's v*: no divergence share; the Neumann offset
                 # of the mirrored pressure goes to b
@@ -210,17 +240,21 @@ def ppe_assemble(
                     # linear P satisfies the truncated rows near the surface (a
                     # P_w = 0 there acts as a second free surface and pulls P down)
                     wall -= cij * off
+    if write_ell != 0:
+        row_len[row] = n
     src = inertial_coefficient(eps) / eps * (prm.rho_f / dt * div
                                               + prm.relaxation * density_error(rho_i, eps * prm.rho_f) / (dt * dt))
-    rhs[i] = -src + wall
+    b = -src + wall
     if kff <= 0.0:
-        # no water neighbour at all: nothing couples this particle; hold it at P = 0
-        rhs[i] = 0.0
+        # no water neighbour at all: nothing couples this particle (nor lists it); hold it at P = 0
+        b = 0.0
         kii = 1.0
         dirichlet[i] = 1
         pressure[i] = 0.0
-    diag[i] = kii
-    inv_diag[i] = 1.0 / kii
+    rhs[o] = b
+    diag[o] = kii
+    inv_diag[o] = 1.0 / kii
+    x0[o] = pressure[i]
 
 
 @wp.kernel
@@ -291,70 +325,6 @@ def fluid_ranks(grid: Grid, n_fluid: int, rank_scan: wp.array(dtype=wp.int32), r
         r = rank_scan[slot]
         rank_of[i] = r
         perm[r] = i
-
-
-@wp.kernel
-def ppe_assemble_ell(
-    grid: Grid,
-    nl: NeighborList,
-    prm: SphParams,
-    x_all: wp.array(dtype=wp.vec3),
-    mass: wp.array(dtype=float),
-    density: wp.array(dtype=float),
-    dirichlet: wp.array(dtype=wp.int32),
-    rank_of: wp.array(dtype=wp.int32),
-    capacity: int,
-    cols: wp.array2d(dtype=wp.int32),
-    vals: wp.array2d(dtype=float),
-    row_len: wp.array(dtype=wp.int32),
-    overflow: wp.array(dtype=wp.int32),
-):
-    """Off-diagonal entries of K in rank space (row ``rank_of[i]``, columns ranks), ELLPACK stored
-    slot-major (``vals[s, r]``): consecutive threads of ``ell_matvec`` read consecutive words (coalesced on
-    a GPU) where a row-major layout strides by ``capacity`` words. Slots past ``row_len`` are not written."""
-    slot = wp.tid()
-    i = grid.sorted_ids[slot]
-    if i >= prm.n_fluid:
-        return
-    r = rank_of[i]
-    n = int(0)
-    if dirichlet[i] == 0:
-        xi = x_all[i]
-        rho_i = density[i]
-        for k in range(nl.count[r]):  # r = rank_of[i] = nl.row_of_slot[slot]
-            j = nl.nbr[k, r]
-            if j != i and j < prm.n_fluid:
-                if dirichlet[j] == 0:
-                    xij = xi - x_all[j]
-                    if n < capacity:
-                        cols[n, r] = rank_of[j]
-                        vals[n, r] = laplacian_coefficient(xij, mass[j], rho_i, density[j],
-                                                           prm.h, prm.eta2)
-                        n += 1
-                    else:
-                        wp.atomic_max(overflow, 0, 1)
-    row_len[r] = n
-
-
-@wp.kernel
-def to_rank_space(
-    perm: wp.array(dtype=wp.int32),
-    rhs: wp.array(dtype=float),
-    diag: wp.array(dtype=float),
-    inv_diag: wp.array(dtype=float),
-    pressure: wp.array(dtype=float),
-    rhs_r: wp.array(dtype=float),
-    diag_r: wp.array(dtype=float),
-    inv_diag_r: wp.array(dtype=float),
-    x_r: wp.array(dtype=float),
-):
-    """b, diag K, its inverse and the previous pressure (the CG warm start) permuted into rank space."""
-    r = wp.tid()
-    i = perm[r]
-    rhs_r[r] = rhs[i]
-    diag_r[r] = diag[i]
-    inv_diag_r[r] = inv_diag[i]
-    x_r[r] = pressure[i]
 
 
 @wp.kernel

@@ -273,9 +273,6 @@ class IsphSolver:
 
         m = max(n, 1)
         self.v_star = wp.zeros(m, dtype=wp.vec3, device=dev)
-        self.rhs = wp.zeros(m, dtype=float, device=dev)
-        self.diag = wp.ones(m, dtype=float, device=dev)
-        self.inv_diag = wp.ones(m, dtype=float, device=dev)
         self.dirichlet = wp.ones(m, dtype=wp.int32, device=dev)
         self.fs_count = wp.zeros(1, dtype=wp.int32, device=dev)
         self.pin = wp.zeros(1, dtype=wp.int32, device=dev)
@@ -291,6 +288,14 @@ class IsphSolver:
         self.wall_passes = WALL_PASSES
         self.extrapolate_walls = w.wall_pressure == "extrapolated"
         self.ranked = self.ppe_mode in ("ell", "bsr")
+        # b and diag K in particle order: the matrix-free mode's; the ranked modes assemble straight into
+        # rank space (rhs_r, diag_r below)
+        mp = 1 if self.ranked else m
+        self.rhs = wp.zeros(mp, dtype=float, device=dev)
+        self.diag = wp.ones(mp, dtype=float, device=dev)
+        self.inv_diag = wp.ones(mp, dtype=float, device=dev)
+        self._no_ell = [wp.zeros((1, 1), dtype=wp.int32, device=dev), wp.zeros((1, 1), dtype=float, device=dev),
+                        wp.zeros(1, dtype=wp.int32, device=dev)]
         # the water in cell order (rank), every step: the neighbour list's rows and the PPE's
         t = max(tot, 1)
         self.slot_flag = wp.zeros(t, dtype=wp.int32, device=dev)
@@ -427,20 +432,17 @@ class IsphSolver:
                                              f["resistance"], p.v, f["density"], f["nu_t"], float(dt), self.v_star])
 
     def stage_ppe(self, dt: float):
-        p, f, g = self.p, self.p.fields, self.grid.view
+        p, f = self.p, self.p.fields
         wp.launch(ppek.mark_dirichlet, dim=self.n, inputs=[self.prm, p.active, f["free_surface"], self.fs_count,
                                                            self.pin, self.dirichlet], device=self.device)
-        if self.ranked:
-            self._launch(ppek.ppe_assemble_ell, [g, self.nl, self.prm, self.x_all, p.mass, f["density"], self.dirichlet,
-                                                 self.rank_of, self.nl_capacity, self.ell_cols, self.ell_vals,
-                                                 self.ell_len, self.overflow])
-        for _ in range(self.wall_passes):
-            self._solve_once(dt)
+        for k in range(self.wall_passes):
+            self._solve_once(dt, assemble_offdiagonal=k == 0)
 
-    def _solve_once(self, dt: float):
+    def _solve_once(self, dt: float, assemble_offdiagonal: bool = True):
         """Wall pressures (Adami et al. 2012 eq. 27) from the last solved P (taken before the assembly zeroes
-        the Dirichlet rows), b and diag K with them, CG. Only b and diag K depend on the wall pressures,
-        so a further pass re-solves with walls extrapolated from this pass's P (warm start)."""
+        the Dirichlet rows), b and diag K with them (and K's off-diagonal entries on the first pass, in the
+        same kernel), CG. Only b and diag K depend on the wall pressures, so a further pass re-solves with
+        walls extrapolated from this pass's P (warm start)."""
         p, f, g = self.p, self.p.fields, self.grid.view
         wp.launch(ppek.set_wall_mode, dim=1, inputs=[self.have_p, int(self.extrapolate_walls), self.wall_mode],
                   device=self.device)
@@ -448,14 +450,18 @@ class IsphSolver:
             self._launch(ppek.wall_pressure_extrapolate, [g, self.prm, self.x_all, self.wall_normal, p.active,
                                                           f["porosity"], f["pressure"], f["free_surface"],
                                                           self.v_star, float(dt), self.wall_p])
+        if self.ranked:
+            out = [self.rhs_r, self.diag_r, self.inv_diag_r, self.x_r]
+            ell = [self.ell_cols, self.ell_vals, self.ell_len]
+        else:
+            out = [self.rhs, self.diag, self.inv_diag, f["pressure"]]
+            ell = self._no_ell
         self._launch(ppek.ppe_assemble, [g, self.nl, self.prm, self.x_all, self.wall_normal, p.mass, f["porosity"],
                                          f["density"], self.v_star, float(dt), self.dirichlet, self.have_p,
-                                         self.wall_mode, self.wall_p, f["pressure"],
-                                         self.rhs, self.diag, self.inv_diag])
+                                         self.wall_mode, self.wall_p, f["pressure"], self.rank_of,
+                                         int(self.ranked), int(self.ranked and assemble_offdiagonal),
+                                         self.nl_capacity, *ell, self.overflow, *out])
         if self.ranked:
-            wp.launch(ppek.to_rank_space, dim=self.n, inputs=[self.perm, self.rhs, self.diag, self.inv_diag,
-                                                              f["pressure"], self.rhs_r, self.diag_r,
-                                                              self.inv_diag_r, self.x_r], device=self.device)
             if self.bsr is not None:
                 wp.launch(ppek.ell_to_triplets, dim=self.n, inputs=[self.ell_cols, self.ell_vals, self.ell_len,
                                                                     self.diag_r, self.nl_capacity, self.t_rows,
@@ -545,9 +551,11 @@ class IsphSolver:
                     Kr[r, cols[k, r]] += vals[k, r]
             K = np.zeros_like(Kr)
             K[np.ix_(perm, perm)] = Kr
+            b = np.zeros(n)
+            b[perm] = self.rhs_r.numpy()[:n]
         else:
             raise NotImplementedError("dense_operator needs an assembled mode ('ell' or 'bsr')")
-        return K, self.rhs.numpy()[:n].astype(np.float64)
+        return K, b
 
     # ---- reporting --------------------------------------------------------------------------------------
     def check(self):
