@@ -194,6 +194,55 @@ def test_multigrid_on_cuda_in_the_step_graph_matches_the_cpu(monkeypatch, cycle)
     assert scale > 0 and np.abs(p_g - p_c).max() < 1e-3 * scale
 
 
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
+@pytest.mark.parametrize("cycle", multigrid.CYCLES)
+def test_multigrid_on_cuda_in_the_step_graph_matches_jacobi_cg_launched(monkeypatch, cycle):
+    """GPU only (runs where Warp has no CPU compiler, as on a bare GPU node): the multigrid step captured
+    in one CUDA graph against Jacobi-CG launched kernel by kernel, both on the GPU, after the same 3
+    steps: the same pressures to the tolerance's scale, and far fewer iterations."""
+    monkeypatch.setattr(isph, "MULTIGRID_CYCLE", cycle)
+    out = {}
+    for pc in ("multigrid", "jacobi"):
+        sim = Simulation(_dam(ppe_preconditioner=pc), "cuda:0", log=lambda m: None)
+        s = sim.solvers["water"]
+        assert s.preconditioner == pc
+        s.use_graph = pc == "multigrid"
+        for _ in range(3):
+            s.step(sim.dt)
+        assert (s._graph is not None) == (pc == "multigrid")
+        out[pc] = (s.p.fields["pressure"].numpy()[: s.n].copy(), s.stats())
+    (p_m, st_m), (p_j, st_j) = out["multigrid"], out["jacobi"]
+    assert st_m["cg_unconverged_steps"] == 0 and st_j["cg_unconverged_steps"] == 0
+    # CPU, same scene: 12 (v) and 21 (hybrid) against 39 iterations, pressures 1e-6 of the scale apart
+    assert st_m["cg_iterations_mean"] <= {"v": 0.4, "hybrid": 0.7}[cycle] * st_j["cg_iterations_mean"]
+    scale = np.abs(p_j).max()
+    assert scale > 0 and np.abs(p_m - p_j).max() < 1e-4 * scale
+
+
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
+def test_block_galerkin_on_cuda_matches_one_thread_per_cell():
+    """Level 1 from ``galerkin_fine_block`` (32 lanes a cell, a tile reduction) against the one-thread
+    sums of ``galerkin_fine`` on the same GPU and PPE: equal to round-off, and bitwise the same again."""
+    from warp_sphdem.kernels import ppe_multigrid as mgk
+    from warp_sphdem.kernels import ppe_multigrid_block as mgb
+
+    s = _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0", steps=2)
+    mg, l1 = s.mg, s.mg.levels[0]
+    assert multigrid.GALERKIN == "block"
+    a_block = l1["a"].numpy().copy()
+    args = [mg.rank_lo, mg.rank_hi, mg.cell_of_rank, s.ell_cols, s.ell_vals, s.ell_len, s.diag_r, l1["dims"]]
+    ref_a, ref_d = wp.zeros_like(l1["a"]), wp.zeros_like(l1["inv_d"])
+    wp.launch(mgk.galerkin_fine, dim=l1["cells"], inputs=args + [ref_a, ref_d], device="cuda:0")
+    again = wp.zeros_like(l1["a"])
+    wp.launch_tiled(mgb.galerkin_fine_block, dim=[l1["cells"]], inputs=args + [again, wp.zeros_like(ref_d)],
+                    block_dim=mgb.GALERKIN_BLOCK, device="cuda:0")
+    ref = ref_a.numpy()
+    assert np.abs(ref).max() > 0 and np.count_nonzero(ref) > 27
+    assert np.abs(a_block - ref).max() <= 1e-5 * np.abs(ref).max()
+    assert np.array_equal(again.numpy(), a_block)
+    assert np.allclose(l1["inv_d"].numpy(), ref_d.numpy(), rtol=1e-5)
+
+
 def test_default_cycle_is_hybrid_on_the_cpu(monkeypatch):
     monkeypatch.setattr(isph, "MULTIGRID_CYCLE", None)
     assert _solver(_dam(ppe_preconditioner="multigrid")).mg.cycle == "hybrid"

@@ -387,6 +387,29 @@ def bench_memory(device, kind: str, particles: int, contact_capacity: int | None
     return out
 
 
+def largest_fit(device, kind: str, fill: float = 0.95, tries: int = 4) -> dict | None:
+    """The largest ``kind`` scene that fits on the card: the bytes a particle takes at 1e6 particles,
+    then ``fill`` of the free memory at that rate, 8 % fewer particles after each failed try."""
+    import gc
+
+    small = bench_memory(device, kind, 1_000_000)
+    gc.collect()
+    wp.synchronize_device(device)
+    n = fill * wp.get_device(device).free_memory / small["bytes_per_particle"]
+    for _ in range(tries):
+        try:
+            r = bench_memory(device, kind, int(n))
+            r["fill_of_free_memory"] = fill
+            return r
+        except Exception as e:
+            print(f"  memory {kind} at {n:.3e} failed: {str(e).splitlines()[0]}", flush=True)
+            del e
+            gc.collect()
+            wp.synchronize_device(device)
+            n *= 0.92
+    return None
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--device", default=None)
@@ -408,7 +431,8 @@ def main(argv=None):
     ap.add_argument("--isph-tols", default="1e-6", help="CG tolerances to time (1e-6: the validation scenes')")
     ap.add_argument("--isph-cg", default=None, help="CG implementations to time (default: the solver's default): multigrid (Warp's CG with the "
                     "multigrid V-cycle), hybrid (its hybrid cycle, multigrid.CYCLES), "
-                    "fused, persistent, cgcg (warp_sphdem.pcg's forms), warp (warp.optim.linear.cg)")
+                    "fused, persistent, cgcg (warp_sphdem.pcg's forms), warp (warp.optim.linear.cg); a multigrid name "
+                    "+cellgalerkin: level 1's Galerkin product one thread per cell (multigrid.GALERKIN)")
     args = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()
@@ -542,14 +566,12 @@ def main(argv=None):
         except Exception as e:
             print(f"  coupled benchmark failed: {e}")
     if "memory" in only:
-        for kind, n in ((("dem", 5e7), ("isph", 3e7), ("coupled", 5e7)) if gpu else (("dem", 1e4),)):
-            try:
-                results.append(bench_memory(device, kind, int(n)))
-                r = results[-1]
+        for kind in ("dem", "isph", "coupled") if gpu else ("dem",):
+            r = largest_fit(device, kind) if gpu else bench_memory(device, kind, 10_000)
+            if r is not None:
+                results.append(r)
                 print(f"  memory {kind}: {r['particles']} particles, {r['bytes_per_particle']:.0f} B/particle",
                       flush=True)
-            except Exception as e:
-                print(f"  memory {kind} at {n:.0e} failed: {str(e).splitlines()[0]}")
     add_roofline(results, bw)
     name = args.tag or f"{'gpu-' + device.name.replace(' ', '_') if gpu else 'cpu'}-{_dt.date.today().isoformat()}"
     doc = dict(device=str(device), device_name=device.name, warp_version=wp.__version__,

@@ -43,10 +43,26 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
     """Full ISPH step on :func:`block_scene`; ``ppe_mode`` one of ``warp_sphdem.isph.PPE_MODES``, ``tol``
     the CG relative tolerance (1e-6: that of the dam-break and hydrostatic validation scenes), ``cg_impl``
     one of ``warp_sphdem.isph.CG_IMPLS``."""
+    from warp_sphdem import multigrid
+
+    # "<impl>+cellgalerkin": level 1's Galerkin product one thread per cell (multigrid.GALERKIN = "cell")
+    cg_impl, plus, variant = cg_impl.partition("+")
+    galerkin = "cell" if variant == "cellgalerkin" else multigrid.GALERKIN
+    if plus and variant != "cellgalerkin":
+        raise ValueError(f"unknown ISPH variant {variant!r}")
+    out = []
+    saved_gal, multigrid.GALERKIN = multigrid.GALERKIN, galerkin  # read at every set-up: held for the run
+    try:
+        _bench_sizes(out, device, sizes, steps, ppe_mode, tol, cg_impl, "" if galerkin == "block" else "cellgalerkin-")
+    finally:
+        multigrid.GALERKIN = saved_gal
+    return out
+
+
+def _bench_sizes(out, device, sizes, steps, ppe_mode, tol, cg_impl, extra_tag):
     from warp_sphdem import isph
     from warp_sphdem.simulation import Simulation
 
-    out = []
     for n in sizes:
         saved, isph.PPE_MODE = isph.PPE_MODE, ppe_mode
         saved_cg, saved_pc, saved_cyc = isph.CG_IMPL, isph.PRECONDITIONER, isph.MULTIGRID_CYCLE
@@ -87,6 +103,7 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
         tag += "" if tol == 1e-6 else f"tol{tol:g}-"
         if s.preconditioner == "multigrid":
             tag += "multigrid-" if s.mg.cycle == "v" else f"multigrid-{s.mg.cycle}-"
+            tag += extra_tag
         else:
             tag += {"fused": "", "warp": "warpcg-"}.get(s.cg_impl, f"{s.cg_impl}-") if ppe_mode == "ell" else ""
         out.append({
@@ -116,7 +133,6 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
             from bench import kernel_profile
 
             out[-1]["kernel_ms_per_step"] = dict(list(kernel_profile(sim, 2).items())[:24])
-    return out
 
 
 def bench_warp_example_sph(device: str, steps: int = 2) -> dict:

@@ -28,6 +28,7 @@ import numpy as np
 import warp as wp
 
 from .kernels import ppe_multigrid as mgk
+from .kernels import ppe_multigrid_block as mgb
 
 __all__ = ["AggregationMultigrid", "CYCLES"]
 
@@ -39,6 +40,9 @@ __all__ = ["AggregationMultigrid", "CYCLES"]
 # 18 / 21 of the V-cycle at 2.1e4 / 1.0e5 rows, Jacobi 94 / 160), i.e. ~1.8x fewer passes over the fine
 # matrix per solve; bench/NOTES.md, session 9
 CYCLES = ("v", "hybrid")
+# level 1's Galerkin product: "block" (a block of threads per cell, kernels.ppe_multigrid_block)
+# or "cell" (one thread per cell, galerkin_fine); bench/NOTES.md, session 10
+GALERKIN = "block"
 
 
 class AggregationMultigrid:
@@ -94,9 +98,13 @@ class AggregationMultigrid:
         wp.launch(mgk.cell_rank_ranges, dim=l1["cells"], inputs=[g.cell_start, g.cell_end, slot_flag, slot_rank,
                                                                   perm, dirichlet, self.rank_lo, self.rank_hi, self.cell_of_rank],
                   device=dev)
-        wp.launch(mgk.galerkin_fine, dim=l1["cells"], inputs=[self.rank_lo, self.rank_hi, self.cell_of_rank, cols,
-                                                               vals, row_len, diag, l1["dims"], l1["a"], l1["inv_d"]],
-                  device=dev)
+        fine = [self.rank_lo, self.rank_hi, self.cell_of_rank, cols, vals, row_len, diag, l1["dims"], l1["a"],
+                l1["inv_d"]]
+        if GALERKIN == "block":
+            wp.launch_tiled(mgb.galerkin_fine_block, dim=[l1["cells"]], inputs=fine, block_dim=mgb.GALERKIN_BLOCK,
+                            device=dev)
+        else:
+            wp.launch(mgk.galerkin_fine, dim=l1["cells"], inputs=fine, device=dev)
         for f, c in zip(self.levels[:-1], self.levels[1:]):
             wp.launch(mgk.galerkin_coarsen, dim=c["cells"], inputs=[f["a"], f["dims"], c["dims"], c["a"], c["inv_d"]],
                       device=dev)
