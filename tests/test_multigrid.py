@@ -247,4 +247,7 @@ def test_default_cycle_is_hybrid_on_the_cpu(monkeypatch):
     monkeypatch.setattr(isph, "MULTIGRID_CYCLE", None)
     assert _solver(_dam(ppe_preconditioner="multigrid")).mg.cycle == "hybrid"
     if wp.get_cuda_device_count():
+        # on a GPU by size: 1,536 rows
         assert _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0").mg.cycle == "v"
+        monkeypatch.setattr(isph, "MULTIGRID_HYBRID_MIN_ROWS_CUDA", 1000)
+        assert _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0").mg.cycle == "hybrid"

@@ -429,7 +429,7 @@ def main(argv=None):
                     "set:<key>=<value> (a scene override, e.g. set:soil.neighbor_skin=0.3)")
     ap.add_argument("--coupled-skip-n20", action="store_true", help="leave out the N = 20 run of the coupled scene")
     ap.add_argument("--isph-tols", default="1e-6", help="CG tolerances to time (1e-6: the validation scenes')")
-    ap.add_argument("--isph-cg", default=None, help="CG implementations to time (default: the solver's default): multigrid (Warp's CG with the "
+    ap.add_argument("--isph-cg", default=None, help="CG implementations to time (default auto: what the solver picks by device and size): multigrid (Warp's CG with the "
                     "multigrid V-cycle), hybrid (its hybrid cycle, multigrid.CYCLES), "
                     "fused, persistent, cgcg (warp_sphdem.pcg's forms), warp (warp.optim.linear.cg); a multigrid name "
                     "+cellgalerkin: level 1's Galerkin product one thread per cell (multigrid.GALERKIN)")
@@ -446,8 +446,21 @@ def main(argv=None):
     bw = copy_bandwidth(device)
     print(f"device {device} ({device.name}), warp {wp.__version__}, copy bandwidth {bw / 1e9:.1f} GB/s", flush=True)
     results = []
+    name = args.tag or f"{'gpu-' + device.name.replace(' ', '_') if gpu else 'cpu'}-{_dt.date.today().isoformat()}"
+    path = Path(args.out) / f"{name}.json"
+
+    def save():
+        # after every group: a run cut short (a device lease, a timeout) keeps what it measured
+        add_roofline(results, bw)
+        doc = dict(device=str(device), device_name=device.name, warp_version=wp.__version__,
+                   copy_bandwidth_bytes_per_s=bw, date=_dt.datetime.now().isoformat(timespec="seconds"),
+                   command=" ".join(sys.argv), results=results)
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(doc, indent=2) + "\n")
+
     if "neighbors" in only:
         results += bench_neighbors(device, sizes, bw)
+    save()
     if "dem" in only:
         try:
             from bench_dem import bench_dem
@@ -455,6 +468,7 @@ def main(argv=None):
             results += bench_dem(str(device), sizes, 20 if gpu else 5)
         except ImportError as e:
             print(f"  dem benchmark unavailable: {e}")
+    save()
     if "warp_examples" in only:
         try:
             results.append(bench_warp_example_dem(device, frames=10 if gpu else 1))
@@ -467,6 +481,7 @@ def main(argv=None):
             results.append(bench_warp_example_sph(str(device)))
         except Exception as e:
             print(f"  warp example_sph unavailable: {e}")
+    save()
     if "isph" in only:
         try:
             from bench_isph import bench_isph
@@ -474,15 +489,16 @@ def main(argv=None):
             for mode in args.isph_modes.split(","):
                 from warp_sphdem import isph
 
-                cgs = (args.isph_cg or "multigrid").split(",")
+                cgs = (args.isph_cg or "auto").split(",")
                 for tol, impl in ((float(t), c) for t in args.isph_tols.split(",") for c in cgs):
-                    results += bench_isph(str(device), [s for s in sizes if s <= (4_000_000 if gpu else 10_000)],
+                    results += bench_isph(str(device), [s for s in sizes if s <= (16_000_000 if gpu else 10_000)],
                                           10 if gpu else 3, ppe_mode=mode, tol=tol, cg_impl=impl)
                     for r in results[-1:]:
                         print(f"  {r['name']}: {r['particle_steps_per_s']:.3e} particle-steps/s, "
                               f"{r['cg_iterations_mean']:.0f} CG iterations", flush=True)
         except ImportError as e:
             print(f"  isph benchmark unavailable: {e}")
+    save()
     if "coupled" in only:
         try:
             res = "seed" if gpu else "ci"
@@ -565,6 +581,7 @@ def main(argv=None):
                       f"stages {r['stage_share']}", flush=True)
         except Exception as e:
             print(f"  coupled benchmark failed: {e}")
+    save()
     if "memory" in only:
         for kind in ("dem", "isph", "coupled") if gpu else ("dem",):
             r = largest_fit(device, kind) if gpu else bench_memory(device, kind, 10_000)
@@ -572,14 +589,7 @@ def main(argv=None):
                 results.append(r)
                 print(f"  memory {kind}: {r['particles']} particles, {r['bytes_per_particle']:.0f} B/particle",
                       flush=True)
-    add_roofline(results, bw)
-    name = args.tag or f"{'gpu-' + device.name.replace(' ', '_') if gpu else 'cpu'}-{_dt.date.today().isoformat()}"
-    doc = dict(device=str(device), device_name=device.name, warp_version=wp.__version__,
-               copy_bandwidth_bytes_per_s=bw, date=_dt.datetime.now().isoformat(timespec="seconds"),
-               command=" ".join(sys.argv), results=results)
-    Path(args.out).mkdir(parents=True, exist_ok=True)
-    path = Path(args.out) / f"{name}.json"
-    path.write_text(json.dumps(doc, indent=2) + "\n")
+    save()
     print(f"\n{'name':<34} {'particles':>10} {'p-steps/s':>12} {'B/particle':>11} {'roofline':>9}")
     for r in results:
         bpp = r.get("bytes_per_particle")

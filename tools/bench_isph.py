@@ -68,10 +68,12 @@ def _bench_sizes(out, device, sizes, steps, ppe_mode, tol, cg_impl, extra_tag):
         saved_cg, saved_pc, saved_cyc = isph.CG_IMPL, isph.PRECONDITIONER, isph.MULTIGRID_CYCLE
         # "multigrid" / "hybrid": Warp's CG with the multigrid V-cycle / its hybrid form (multigrid.CYCLES);
         # any other name: that CG form with Jacobi
+        # "auto": what the solver picks by device and size (isph.MULTIGRID_MIN_ROWS_*, MULTIGRID_CYCLE)
         mg = cg_impl in ("multigrid", "hybrid")
-        isph.PRECONDITIONER = "multigrid" if mg else "jacobi"
-        isph.CG_IMPL = "warp" if mg else cg_impl
-        isph.MULTIGRID_CYCLE = "hybrid" if cg_impl == "hybrid" else "v"  # "multigrid": the V-cycle
+        if cg_impl != "auto":
+            isph.PRECONDITIONER = "multigrid" if mg else "jacobi"
+            isph.CG_IMPL = "warp" if mg else cg_impl
+            isph.MULTIGRID_CYCLE = "hybrid" if cg_impl == "hybrid" else "v"  # "multigrid": the V-cycle
         try:
             sim = Simulation(block_scene(n, tol=tol), device, log=lambda m: None)
         finally:

@@ -9,8 +9,8 @@ One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no
    conjugate gradients preconditioned as ``water.ppe_preconditioner`` says: "multigrid" (the default from
    ``MULTIGRID_MIN_ROWS_CUDA`` rows on a GPU and ``MULTIGRID_MIN_ROWS_CPU`` on the CPU) is
    ``warp.optim.linear.cg`` with one aggregation cycle of :class:`~warp_sphdem.multigrid.AggregationMultigrid`
-   as M (the V-cycle on a GPU, the hybrid cycle on the CPU, ``MULTIGRID_CYCLE``; iterations nearly
-   independent of size); "jacobi" is
+   as M (the hybrid cycle on the CPU and from ``MULTIGRID_HYBRID_MIN_ROWS_CUDA`` rows on a GPU, the
+   V-cycle below that, ``MULTIGRID_CYCLE``; iterations nearly independent of size); "jacobi" is
    Jacobi-preconditioned conjugate gradients (:class:`~warp_sphdem.pcg.FusedCG`, three launches per
    iteration; ``cg_impl="persistent"``: the same iteration in one launch with a grid barrier, for small
    systems where launch latency dominates, CPU-measured only so far (bench/NOTES.md), not the default;
@@ -136,16 +136,20 @@ PRECONDITIONER = None  # None: the scene's water.ppe_preconditioner; set to over
 # rows the two runs disagree (-4 / +45 %). Session 8's threshold, 20,000 rows, was for the V-cycle and the
 # 27-cell sweeps
 MULTIGRID_MIN_ROWS_CPU = 4_000
-# "auto" on a GPU: one H100, Warp 1.20.1, full step at 1e-6 (bench/gpu-NVIDIA_H100_80GB_HBM3-2026-12-17-isph*.json):
-# at 1e5 rows the V-cycle's ~20 small launches per iteration cost more than the 100 Jacobi iterations they
-# save (8.6e6 against 1.4e7 particle-steps/s; the coupled seed, 13,013 rows at 1e-4: 10.0 against 7.1
-# wall s per simulated s), at 1e6 the saving wins (2.4e7 against 1.3e7); step times linear between the two
-# sizes cross at ~2e5 rows
-MULTIGRID_MIN_ROWS_CUDA = 200_000
+# "auto" on a GPU, full dam-break step at 1e-6 with the neighbour list (Warp 1.20.1, session 10,
+# bench/gpu-NVIDIA_H*-2026-12-17-isph*.json): Jacobi-CG leads at 1.9e5 rows (H200: 2.46e7 against 1.65e7
+# particle-steps/s with the V-cycle: ~25 small launches an iteration against 135 Jacobi iterations), the
+# multigrid from 3.9e5 (H100: 2.55e7 against 1.95e7; 3.2e7 against 1.5e7 at 1e6). The coupled seed, 13,013
+# rows at 1e-4, stays on Jacobi-CG (session 9: 7.1 against 10.0 wall s per simulated s)
+MULTIGRID_MIN_ROWS_CUDA = 300_000
 # multigrid.CYCLES; None: "hybrid" on the CPU (measured there, dam break at 1e-6 with the neighbour list:
-# 0.167 -> 0.135 s a step at 21,296 rows, 1.594 -> 1.037 s at 101,306, interleaved in one process), "v" on a
-# GPU, the cycle measured there (bench/NOTES.md, session 9); set it to force one (benchmarks, tests)
+# 0.167 -> 0.135 s a step at 21,296 rows, 1.594 -> 1.037 s at 101,306, interleaved in one process); on a GPU
+# "hybrid" from MULTIGRID_HYBRID_MIN_ROWS_CUDA rows and "v" below (one H100, session 10: v / hybrid 2.55e7 /
+# 2.26e7 particle-steps/s at 3.9e5 rows, 3.24e7 / 3.25e7 at 9.9e5, 4.21e7 / 5.13e7 at 4.0e6: the hybrid cycle
+# needs 1.4x the iterations at 0.56x the cost each once the fine ELL passes, not the launches, dominate);
+# set it to force one (benchmarks, tests)
 MULTIGRID_CYCLE = None
+MULTIGRID_HYBRID_MIN_ROWS_CUDA = 1_000_000
 
 
 def lattice_kernel_sum(h: float, d: float) -> float:
@@ -347,7 +351,7 @@ class IsphSolver:
         self.preconditioner = pc if self.ppe_mode == "ell" else "jacobi"
         self.mg = None
         if self.preconditioner == "multigrid":
-            cycle = MULTIGRID_CYCLE or ("v" if dev.is_cuda else "hybrid")
+            cycle = MULTIGRID_CYCLE or ("hybrid" if not dev.is_cuda or n >= MULTIGRID_HYBRID_MIN_ROWS_CUDA else "v")
             self.mg = AggregationMultigrid(self.grid, m, dev, cycle=cycle)
             cg_impl = "warp"  # the fused forms have Jacobi built in; Warp's CG takes any M
         self.cg_impl = cg_impl if self.ppe_mode == "ell" else "warp"

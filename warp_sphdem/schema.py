@@ -150,9 +150,9 @@ class Water:
                                    "radius 2.4 d, itself included: 57 on the initial lattice); a run that "
                                    "exceeds it stops and names the count it needed")
     ppe_preconditioner: str = F("auto", choices=("auto", "multigrid", "jacobi"),
-                                doc="CG preconditioner of the PPE: 'multigrid' one aggregation V-cycle over the "
+                                doc="CG preconditioner of the PPE: 'multigrid' one aggregation cycle over the "
                                     "neighbour grid's cells (warp_sphdem/multigrid.py), 'jacobi' the diagonal, "
-                                    "'auto' multigrid from 200,000 water particles on a GPU and 4,000 on the CPU; the same "
+                                    "'auto' multigrid from 300,000 water particles on a GPU and 4,000 on the CPU; the same "
                                     "tolerance, so the same accuracy, at a different cost")
     free_surface_threshold: float = F(0.95, lo=0.5, hi=1.0,
                                       doc="number-density ratio below which a particle is free surface (P = 0)")
