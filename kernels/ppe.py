@@ -172,13 +172,14 @@ def ppe_assemble(
     inv_diag: wp.array(dtype=float),
     x0: wp.array(dtype=float),
 ):
-    """Right-hand side b and diagonal of K (eq. 19), and with ``write_ell`` the off-diagonal entries
-    in the same walk over the list, which shares each c_ij between the diagonal and its column: rank-space
-    rows (list row = rank), columns ranks, ELLPACK stored slot-major (``vals[s, r]``) so that consecutive
-    threads of ``ell_matvec`` read consecutive words (coalesced on a GPU; a row-major layout strides by
-    ``capacity`` words); slots past ``row_len`` are not written. Dirichlet neighbours add to K_ii only. With ``ranked`` the outputs (b, K_ii, 1/K_ii, the CG start ``x0`` from
-    the last P) go to row ``rank_of[i]``, else to row i (``x0`` is then ``pressure``). Dirichlet rows get
-    b = 0, K_ii = 1, P = 0."""
+    """Right-hand side b and diagonal of K (eq. 19), and with ``write_ell`` the off-diagonal entries in
+    the same walk over the list, which shares each c_ij between the diagonal and its column. The entries
+    go to rank-space rows (list row = rank) with rank columns, ELLPACK stored slot-major (``vals[s, r]``) so
+    that consecutive threads of ``ell_matvec`` read consecutive words (coalesced on a GPU; a row-major
+    layout strides by ``capacity`` words); slots past ``row_len`` are not written; Dirichlet neighbours add
+    to K_ii only. With ``ranked`` the outputs (b, K_ii, 1/K_ii, the CG start ``x0`` from the last P) go to
+    row ``rank_of[i]``, else to row i (``x0`` is then ``pressure``). Dirichlet rows get b = 0, K_ii = 1,
+    P = 0."""
     slot = wp.tid()
     i = grid.sorted_ids[slot]
     if i >= prm.n_fluid:

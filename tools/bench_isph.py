@@ -42,7 +42,9 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
                cg_impl: str = "fused") -> list[dict]:
     """Full ISPH step on :func:`block_scene`; ``ppe_mode`` one of ``warp_sphdem.isph.PPE_MODES``, ``tol``
     the CG relative tolerance (1e-6: that of the dam-break and hydrostatic validation scenes), ``cg_impl``
-    one of ``warp_sphdem.isph.CG_IMPLS``."""
+    "auto" (the solver's own choice by device and size), "multigrid" (the V-cycle), "hybrid" (the hybrid
+    cycle) or one of ``warp_sphdem.isph.CG_IMPLS`` (with Jacobi); a multigrid name + "+cellgalerkin": level
+    1's Galerkin product one thread a cell."""
     from warp_sphdem import multigrid
 
     # "<impl>+cellgalerkin": level 1's Galerkin product one thread per cell (multigrid.GALERKIN = "cell")
