@@ -1,7 +1,15 @@
 #!/bin/bash
-# One full `python tools/bench.py` run on the device (every group, memory included), JSON under $OUT,
-# written after each group. Same two-call pattern as tools/gpu_pending.sh (run 2: this script).
+# One device call: the seed wet box at 1 % water content (kappa 15 and 100, 2 s), then one full
+# `python tools/bench.py` run (every group, memory included), JSON under $OUT, written after each case or
+# group. Same two-call pattern as tools/gpu_pending.sh (run 2: this script). BUDGET (s) caps the whole.
 export PYTHONUNBUFFERED=1
 export PYTHONPATH=$PWD:$PWD/tools:$PYTHONPATH
-timeout ${BUDGET:-540} python3 tools/bench.py --out $OUT --only neighbors,dem,warp_examples,isph,coupled,memory 2>&1 \
+T0=$(date +%s); BUDGET=${BUDGET:-570}
+left(){ echo $((BUDGET - ($(date +%s)-T0))); }
+nvidia-smi --query-gpu=name --format=csv,noheader | head -1
+timeout 170 python3 tools/wet_discharge.py --resolution seed --end-time 2 --device cuda:0 --no-dry --kappas 15,100 \
+  --water-content 0.01 --out $OUT/wet_discharge_seed_water1.json 2>&1 | grep "kappa\|wrote\|Error"
+echo "== $(( $(date +%s)-T0 )) s: bench"
+timeout $(( $(left) - 5 )) python3 tools/bench.py --out $OUT --only neighbors,dem,warp_examples,isph,coupled,memory 2>&1 \
   | grep -v "^Module\|^Warp\|^   "
+echo "== $(( $(date +%s)-T0 )) s: done"

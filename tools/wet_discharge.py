@@ -28,12 +28,14 @@ KEYS = ("discharged_mass_kg", "initial_mass_kg", "remaining_mass_kg", "mean_flow
 
 
 def run_case(label: str, scene: str, resolution: str, kappa: float | None, end_time: float | None,
-             device: str = "cpu", keep: str | None = None) -> dict:
+             device: str = "cpu", keep: str | None = None, water_content: float | None = None) -> dict:
     from warp_sphdem.runner import RunOptions, run
 
     over = [f"scene.metrics={METRICS}"]
     if kappa is not None:
         over.append(f"soil.kappa={kappa}")
+    if water_content is not None and kappa is not None:
+        over.append(f"soil.water_content={water_content}")
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         run_dir = Path(keep) / label.replace(" ", "_").replace("=", "") if keep else Path(tmp) / "run"
@@ -87,6 +89,8 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", default="docs/wet_discharge.json")
     ap.add_argument("--keep", default=None, help="keep each run's folder (frames.h5, summary.json) under this folder")
+    ap.add_argument("--water-content", type=float, default=None,
+                    help="the wet runs' soil.water_content (default: the scene's 0.08)")
     args = ap.parse_args(argv)
 
     import warp as wp
@@ -96,18 +100,20 @@ def main(argv=None):
     cases = [] if args.no_dry else [("dry", "ground-collapse-dry", None)]
     cases += [(f"wet kappa={k:g}", "ground-collapse-wet", k) for k in kappas]
     rows = []
-    for label, scene, kappa in cases:
-        rows.append(run_case(label, scene, args.resolution, kappa, args.end_time, args.device, args.keep))
-        r = rows[-1]
-        print(f"{label:>16}: discharged {r['discharged_mass_kg']:.4g} of {r['initial_mass_kg']:.4g} kg, "
-              f"mean rate {r['mean_flow_rate_kg_s']}, stopped {r['discharge_stopped_s']}, "
-              f"moving near outlet {r['moving_near_outlet_pooled']}, wall {r['wall_s']:.0f} s", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     doc = {"what": "ground-collapse discharge, dry vs wet (paper 5.1), DEM only, same preset",
            "command": "python tools/wet_discharge.py " + " ".join(argv if argv is not None else __import__("sys").argv[1:]),
            "resolution": args.resolution, "device": args.device, "results": rows}
-    out.write_text(json.dumps(doc, indent=1))
+    for label, scene, kappa in cases:
+        rows.append(run_case(label, scene, args.resolution, kappa, args.end_time, args.device, args.keep,
+                             args.water_content))
+        r = rows[-1]
+        print(f"{label:>16}: discharged {r['discharged_mass_kg']:.4g} of {r['initial_mass_kg']:.4g} kg, "
+              f"mean rate {r['mean_flow_rate_kg_s']}, stopped {r['discharge_stopped_s']}, "
+              f"moving near outlet {r['moving_near_outlet_pooled']}, reach {r['sinking_reach_max_m']}, "
+              f"wall {r['wall_s']:.0f} s", flush=True)
+        out.write_text(json.dumps(doc, indent=1))  # after each case: a run cut short keeps the others
     try:
         plot(rows, out.with_suffix(".png"), f"ground collapse, {args.resolution} preset: dry vs wet")
     except ImportError:  # e.g. a GPU image without matplotlib: plot later from the JSON with plot()
