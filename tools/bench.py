@@ -466,6 +466,9 @@ def main(argv=None):
             from bench_dem import bench_dem
 
             results += bench_dem(str(device), sizes, 20 if gpu else 5)
+            # cohesion, the one DEM feature the dense block leaves off (liquid bridges at every contact)
+            coh = [s for s in sizes if s in (1_000_000, 4_000_000)] if gpu else sizes[:1]
+            results += bench_dem(str(device), coh, 20 if gpu else 5, cohesion=True)
         except ImportError as e:
             print(f"  dem benchmark unavailable: {e}")
     save()
