@@ -52,19 +52,18 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
     galerkin = "cell" if variant == "cellgalerkin" else multigrid.GALERKIN
     if plus and variant != "cellgalerkin":
         raise ValueError(f"unknown ISPH variant {variant!r}")
-    out = []
     saved_gal, multigrid.GALERKIN = multigrid.GALERKIN, galerkin  # read at every set-up: held for the run
     try:
-        _bench_sizes(out, device, sizes, steps, ppe_mode, tol, cg_impl, "" if galerkin == "block" else "cellgalerkin-")
+        return _bench_sizes(device, sizes, steps, ppe_mode, tol, cg_impl, "" if galerkin == "block" else "cellgalerkin-")
     finally:
         multigrid.GALERKIN = saved_gal
-    return out
 
 
-def _bench_sizes(out, device, sizes, steps, ppe_mode, tol, cg_impl, extra_tag):
+def _bench_sizes(device, sizes, steps, ppe_mode, tol, cg_impl, extra_tag) -> list[dict]:
     from warp_sphdem import isph
     from warp_sphdem.simulation import Simulation
 
+    out = []
     for n in sizes:
         saved, isph.PPE_MODE = isph.PPE_MODE, ppe_mode
         saved_cg, saved_pc, saved_cyc = isph.CG_IMPL, isph.PRECONDITIONER, isph.MULTIGRID_CYCLE
@@ -137,6 +136,7 @@ def _bench_sizes(out, device, sizes, steps, ppe_mode, tol, cg_impl, extra_tag):
             from bench import kernel_profile
 
             out[-1]["kernel_ms_per_step"] = dict(list(kernel_profile(sim, 2).items())[:24])
+    return out
 
 
 def bench_warp_example_sph(device: str, steps: int = 2) -> dict:
