@@ -1,21 +1,34 @@
 #!/bin/bash
-# One device call: DEM at 4e6 without and with cohesion (and the early-gather contact-kernel variant), the coupled
-# ground-collapse seed (90 mm opening, kappa 15) for 3 s, then one full
+# One device call: DEM at 4e6 without and with cohesion (tools/gpu_dem_cohesion.sh, with repeats), the
+# coupled ground-collapse seed (90 mm opening) for 3 s at each kappa of KAPPAS (default 15, Table 1), each
+# with its summary and a thinned mid-depth slab of frames (tools/thin_frames.py), then one full
 # `python tools/bench.py` run (every group, memory included), JSON under $OUT, written after each case or
-# group. Same two-call pattern as tools/gpu_pending.sh (run 2: this script). BUDGET (s) caps the whole;
-# SKIP_WET=1 leaves out ground-collapse, ONLY_DEM=1 stops after the DEM cases.
+# group. At most 8 files come back: dem JSON + 2 a kappa + bench JSON. Same two-call pattern as
+# tools/gpu_pending.sh:
+#   run 1: carry [".gpuwarp/gw.sh", ".gpuwarp/part-aa"]  command: source .gpuwarp/gw.sh
+#   run 2: carry [".gpuwarp/gw.sh", ".gpuwarp/part-ab"]  command: source .gpuwarp/gw.sh >/dev/null 2>&1; bash tools/gpu_full.sh
+# BUDGET (s) caps the whole; ONLY_DEM=1 stops after the DEM cases, SKIP_WET=1 leaves out ground-collapse,
+# SKIP_BENCH=1 the bench run; KAPPAS="5 8 15" SKIP_BENCH=1 was session 14's plan.
 export PYTHONUNBUFFERED=1
 export PYTHONPATH=$PWD:$PWD/tools:$PYTHONPATH
 T0=$(date +%s); BUDGET=${BUDGET:-570}
 left(){ echo $((BUDGET - ($(date +%s)-T0))); }
-nvidia-smi --query-gpu=name --format=csv,noheader | head -1
-echo "== dem at 4e6 without and with cohesion"
-timeout 150 python3 -c "import json, warp as wp; wp.config.quiet = True; from bench_dem import bench_dem; r = bench_dem('cuda:0', [4000000], 20) + bench_dem('cuda:0', [4000000], 20, cohesion=True) + bench_dem('cuda:0', [4000000], 20, cohesion=True, kernel_options={'early_gather': True}) + bench_dem('cuda:0', [4000000], 20, cohesion=True); json.dump({'warp_version': wp.__version__, 'results': r}, open('$OUT/dem_4e6_cohesion.json', 'w'), indent=1); [print(x['name'], '%.3e' % x['particle_steps_per_s']) for x in r]"
+step(){ echo "== $(( $(date +%s)-T0 )) s: $*"; }
+step dem at 4e6 without and with cohesion
+REPEAT=1 LIMIT=170 bash tools/gpu_dem_cohesion.sh
 [ -n "$ONLY_DEM" ] && exit 0
-echo "== $(( $(date +%s)-T0 )) s: ground-collapse seed (90 mm opening), 3 s"
-[ -n "$SKIP_WET" ] || { timeout 150 python3 -m warp_sphdem run ground-collapse --resolution seed --end-time 3 --quiet \
-  --out /tmp/gc_seed && cp /tmp/gc_seed/summary.json $OUT/ground_collapse_seed_90mm.json; tail -c 300 /tmp/gc_seed/summary.json; }
-echo "== $(( $(date +%s)-T0 )) s: bench"
+for K in ${KAPPAS:-15}; do
+  [ -n "$SKIP_WET" ] && break
+  L=$(left); [ $L -lt 60 ] && { step "no time for kappa $K"; break; }
+  step "ground-collapse seed, kappa $K, 3 s (limit $((L-10)) s)"
+  /usr/bin/time -f "wall %e s" timeout $((L-10)) python3 -m warp_sphdem run ground-collapse --resolution seed \
+    --end-time ${END:-3} --quiet --set soil.kappa=$K --out /tmp/gc_k$K 2>&1 | tail -3
+  python3 tools/thin_frames.py /tmp/gc_k$K $OUT/gc_k$K --every 8 --half 0.0025 2>&1 | tail -1
+  rm -f $OUT/gc_k$K/scene.toml
+  python3 -c "import json; m = json.load(open('/tmp/gc_k$K/summary.json'))['metrics']; [print(k, m[k][-1] if isinstance(m[k], list) and m[k] else m[k]) for k in ('discharged_soil_kg', 'discharged_water_kg', 'cavity_width_m', 'surface_settlement_m') if k in m]"
+done
+[ -n "$SKIP_BENCH" ] && { step done; exit 0; }
+step bench
 timeout $(( $(left) - 5 )) python3 tools/bench.py --out $OUT --only neighbors,dem,warp_examples,isph,coupled,memory 2>&1 \
   | grep -v "^Module\|^Warp\|^   "
-echo "== $(( $(date +%s)-T0 )) s: done"
+step done
