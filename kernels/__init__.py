@@ -13,4 +13,5 @@ Installed as ``warp_sphdem.kernels`` (setuptools ``package-dir``). Host orchestr
 # same order).
 # tools/kernel_resources.py, bench/NOTES.md; tools/bench.py --coupled-variants unroll16 times the other.
 GRID_LOOP_MAX_UNROLL = 1
-GRID_LOOP_MODULES = ("neighbors", "dem_neighbors", "sph_predictor", "ppe", "sph_corrector", "coupling")
+GRID_LOOP_MODULES = ("neighbors", "solvers.dem.neighbors", "solvers.isph.predictor", "solvers.isph.ppe",
+                     "solvers.isph.corrector", "solvers.coupling")

@@ -26,7 +26,7 @@ contiguous range of sorted slots. A query therefore walks 9 rows instead of 27 c
 
 import warp as wp
 
-from . import GRID_LOOP_MAX_UNROLL
+from warp_sphdem.kernels import GRID_LOOP_MAX_UNROLL
 
 # the cell sweeps: see GRID_LOOP_MAX_UNROLL
 wp.set_module_options({"max_unroll": GRID_LOOP_MAX_UNROLL})

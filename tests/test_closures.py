@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from warp_sphdem.closures import (drag_coefficient, inertial_coefficient, particle_drag_force,
+from warp_sphdem.solvers.closures import (drag_coefficient, inertial_coefficient, particle_drag_force,
                                   schiller_naumann_terminal_velocity, terminal_velocity)
 
 NU, RHO, D = 1.0e-6, 1000.0, 0.003

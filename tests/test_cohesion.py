@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from warp_sphdem import cohesion
+from warp_sphdem.solvers import cohesion
 
 GAMMA = 0.0728
 R = 1.5e-3  # m, the paper's 3 mm grains

@@ -6,8 +6,10 @@ import textwrap
 import pytest
 
 from warp_sphdem.cli import main
-from warp_sphdem.config import SceneError, deep_merge, parse_override
-from warp_sphdem.scenes import load_scene
+from warp_sphdem.scene.config import SceneError
+from warp_sphdem.scene.config import deep_merge
+from warp_sphdem.scene.config import parse_override
+from warp_sphdem.scene.loading import load_scene
 
 GOOD = textwrap.dedent("""
     [scene]

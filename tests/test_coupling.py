@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warp_sphdem.config import from_dict
+from warp_sphdem.scene.config import from_dict
 from warp_sphdem.runner import RunOptions, run
-from warp_sphdem.schema import Scene
+from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
 
 D = 0.003
@@ -298,8 +298,8 @@ def test_fused_list_test_steps_exactly_as_the_separate_one():
     """The DEM sub-steps after the first take their Verlet-list test from the integrator
     (kernels.dem_integrate) instead of a separate pass: the same positions, so bitwise the same
     trajectory and the same rebuilds, also while grains leave through the opening and are retired."""
-    from warp_sphdem.dem import DemSolver
-    from warp_sphdem.scenes import load_scene
+    from warp_sphdem.solvers.dem import DemSolver
+    from warp_sphdem.scene.loading import load_scene
 
     def run(force_full: bool):
         orig = DemSolver.step
@@ -323,7 +323,7 @@ def test_fused_list_test_steps_exactly_as_the_separate_one():
 def test_cavity_over_a_plugged_opening_is_measured():
     """A hollow whose opening is plugged by fallen debris (the roof-collapse stage of paper 5.2) is still
     the cavity: void cells are found anywhere in the column above the opening, not only at the floor."""
-    from warp_sphdem.metrics_coupled import cavity_shape
+    from warp_sphdem.metrics.coupled import cavity_shape
 
     d = 0.003
     g = np.stack(np.meshgrid(np.arange(0.0015, 0.3, d), np.arange(0.0015, 0.05, d), np.arange(0.0015, 0.2, d),
@@ -346,7 +346,7 @@ def test_roof_collapses_counts_each_rise_of_the_ceiling():
     """The repeated cycle of paper 5.2 (a roof falls in, the hollow re-arches higher, falls again) reads as
     one entry per rise of the ceiling by more than a cell; the hollow opening (0 -> first roof) and the
     one-cell flicker of the metric are not collapses. Series: session 14's seed at kappa 4 and 7 (6 mm cells)."""
-    from warp_sphdem.metrics_coupled import roof_collapses
+    from warp_sphdem.metrics.coupled import roof_collapses
 
     cell = 0.006
     k4 = [[0.0, 0.0], [0.04, 0.042], [0.08, 0.066], [0.12, 0.072], [0.16, 0.108], [0.2, 0.114], [0.24, 0.114]]
@@ -364,7 +364,7 @@ def test_wall_safeguard_moves_only_particles_past_a_wall():
     import warp as wp
 
     from warp_sphdem.kernels.guard import Boundary
-    from warp_sphdem.kernels.sph_corrector import keep_inside
+    from warp_sphdem.kernels.solvers.isph.corrector import keep_inside
 
     @wp.kernel
     def apply(b: Boundary, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), gap: float):

@@ -1,7 +1,7 @@
 """DEM soil (paper section 3.4-3.5): contact laws against textbook results, walls, history, energy, the CLI.
 
 Restitution and contact duration are checked with the contact resolved by 500 steps (the discretisation
-error is first order in dt; see warp_sphdem.dem). Everything runs on the CPU device with a few particles.
+error is first order in dt; see warp_sphdem.solvers.dem). Everything runs on the CPU device with a few particles.
 """
 
 import json
@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from warp_sphdem.config import from_dict
-from warp_sphdem.dem import ContactOverflow
-from warp_sphdem.schema import Scene
+from warp_sphdem.scene.config import from_dict
+from warp_sphdem.solvers.dem import ContactOverflow
+from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
 
 D = 0.003
@@ -271,7 +271,7 @@ def test_bounce_scene_cli(tmp_path):
 def test_hcp_lattice_does_not_overlap():
     """The hcp fill is a close packing: no two centres closer than the spacing, 12 touching neighbours
     inside, and the packing fraction of hcp (0.7405) in the interior."""
-    from warp_sphdem.builder import lattice
+    from warp_sphdem.scene.builder import lattice
 
     s = 0.003
     x = lattice([0.0, 0.0, 0.0], [0.036, 0.036, 0.036], s, "hcp")
@@ -290,7 +290,7 @@ def test_overflow_mid_run_stops_like_a_divergence(tmp_path):
     # passed): it stops with exit code 3, its summary, last good state and a message naming the key, as a
     # diverged run does, instead of exit 2 and the run folder deleted
     from warp_sphdem.cli import main
-    from warp_sphdem.tomlw import dumps
+    from warp_sphdem.scene.tomlw import dumps
 
     c = np.array([0.025, 0.025, 0.025])
     regions = [{"phase": "soil", "shape": "points", "points": [c.tolist()]}]

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from warp_sphdem.cli import main
-from warp_sphdem.closures import drag_coefficient, particle_drag_force
-from warp_sphdem.cohesion import bridge_force, rupture_distance
+from warp_sphdem.solvers.closures import drag_coefficient
+from warp_sphdem.solvers.closures import particle_drag_force
+from warp_sphdem.cohesion import bridge_force
+from warp_sphdem.solvers.cohesion import rupture_distance
 
 
 def run_cli(tmp_path, scene, *args, name="run"):
@@ -153,8 +155,8 @@ def test_liquid_bridge_at_rupture_distance():
 def test_closed_box_full_of_water_no_free_surface():
     # no free surface: the PPE's constant-pressure null space must be removed (one particle pinned), and the
     # water at rest must stay at rest with a finite, hydrostatic-like pressure
-    from warp_sphdem.config import from_dict
-    from warp_sphdem.schema import Scene
+    from warp_sphdem.scene.config import from_dict
+    from warp_sphdem.scene.schema import Scene
     from warp_sphdem.simulation import Simulation
 
     data = {"scene": {"name": "closed"}, "modules": {"sph": True},

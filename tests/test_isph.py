@@ -5,9 +5,11 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warp_sphdem.config import from_dict
-from warp_sphdem.isph import KERNEL_RADIUS_FACTOR, lattice_kernel_sum, wall_particles
-from warp_sphdem.schema import Scene
+from warp_sphdem.scene.config import from_dict
+from warp_sphdem.solvers.isph import KERNEL_RADIUS_FACTOR
+from warp_sphdem.solvers.isph import lattice_kernel_sum
+from warp_sphdem.solvers.isph import wall_particles
+from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
 
 wp.config.quiet = True
@@ -88,7 +90,7 @@ def _first_ppe(sc):
 
 def test_ppe_modes_agree(monkeypatch):
     """The ranked ELL rows, the matrix-free product and warp.sparse BSR solve the same system."""
-    from warp_sphdem import isph
+    from warp_sphdem.solvers import isph
 
     sc = _box_scene(["x-", "x+", "y-", "y+", "z-"], [0.06, 0.04, 0.05], [0.06, 0.04, 0.06], ppe_tolerance=1e-7)
     out = {}
@@ -105,10 +107,10 @@ def test_ppe_modes_agree(monkeypatch):
 
 
 def test_fused_cg_solves_as_warps_cg(monkeypatch):
-    """warp_sphdem.pcg (standard and Chronopoulos-Gear forms) runs the same Jacobi-CG as
+    """warp_sphdem.solvers.pcg (standard and Chronopoulos-Gear forms) runs the same Jacobi-CG as
     warp.optim.linear.cg (same stopping rule: the same iterations, the same P to round-off) and is
     deterministic: two solves of one system agree bitwise."""
-    from warp_sphdem import isph
+    from warp_sphdem.solvers import isph
 
     sc = _box_scene(["x-", "x+", "y-", "y+", "z-"], [0.06, 0.04, 0.05], [0.06, 0.04, 0.06], ppe_tolerance=1e-6)
     out, its = {}, {}
@@ -133,7 +135,7 @@ def test_fused_cg_on_a_known_system_and_its_iteration_cap():
     """1-D Dirichlet Laplacian (tridiagonal 2, -1) in the slot-major ELL layout: the solution of K x = b,
     a warm start at the solution takes a few iterations at most, and maxiter stops an unconverged solve
     and is recorded as such."""
-    from warp_sphdem.pcg import FusedCG
+    from warp_sphdem.solvers.pcg import FusedCG
 
     for method in FusedCG.METHODS:
         for blocks in ((None,) if method == "persistent" else (None, 3)):
@@ -145,7 +147,7 @@ def test_persistent_cg_on_cuda_matches_the_three_launch_form():
     """The one-launch CG on a GPU, its blocks capped at the SM count (several rows a thread, the grid
     barrier between phases), against the three-launch form on a 2-D Dirichlet Laplacian: the same
     iterations and x to round-off; and run again, bitwise the same."""
-    from warp_sphdem.pcg import FusedCG
+    from warp_sphdem.solvers.pcg import FusedCG
 
     m = 220  # 48,400 rows: more than 132 SMs x 256 threads
     n = m * m
@@ -220,7 +222,7 @@ def _known_system(FusedCG, method, blocks):
 
 
 def _run_metric(metric_cls, scene_name, overrides):
-    from warp_sphdem.scenes import load_scene
+    from warp_sphdem.scene.loading import load_scene
 
     sc = load_scene(scene_name, resolution="ci", overrides=overrides).scene
     sim = Simulation(sc, "cpu", log=lambda m: None)
@@ -236,7 +238,7 @@ def _run_metric(metric_cls, scene_name, overrides):
 @pytest.mark.parametrize("walls", ["mirror", "extrapolated"])
 def test_hydrostatic_tank(walls):
     # both wall pressures (pairwise mirror; Adami et al. 2012 eq. 27, lagged one step) hold the tank at rest
-    from warp_sphdem.metrics_sph import Hydrostatic
+    from warp_sphdem.metrics.sph import Hydrostatic
 
     sim, r = _run_metric(Hydrostatic, "hydrostatic", [f'water.wall_pressure="{walls}"'])
     # CG converged on every step of the run
@@ -256,7 +258,8 @@ DAM_BREAK_TEST_RATIO = 12  # a/d of the test: the finest the CPU test budget aff
 def dam_break_ci():
     """Martin & Moyce (1952) dam break at a/d = 12, slab 4 particles thick, as ``tools/dam_break_convergence.py``
     runs it (a/d = 8, 12, 16 there -> docs/dam_break.json), run once for the tests below."""
-    from warp_sphdem.metrics_sph import MARTIN_MOYCE_A, DamBreak
+    from warp_sphdem.metrics.sph import MARTIN_MOYCE_A
+    from warp_sphdem.metrics.sph import DamBreak
 
     a = MARTIN_MOYCE_A
     d = a / DAM_BREAK_TEST_RATIO
@@ -327,7 +330,7 @@ def test_neighbor_list_is_every_particle_within_the_kernel_radius():
 
 
 def test_neighbor_list_overflow_stops_the_run_naming_the_key():
-    from warp_sphdem.dem import ContactOverflow
+    from warp_sphdem.solvers.dem import ContactOverflow
 
     sc = _box_scene(["x-", "x+", "y-", "z-"], [0.05, 0.05, 0.05], [0.1, 0.06, 0.1], d=0.01, neighbor_capacity=20)
     sim = Simulation(sc, "cpu", log=lambda m: None)

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import warp as wp
 
-from warp_sphdem.kernels.dem_contact import _HAS_MAXNREG
+from warp_sphdem.kernels.solvers.dem.contact import _HAS_MAXNREG
 
 _spec = importlib.util.spec_from_file_location(
     "kernel_resources", Path(__file__).resolve().parents[1] / "tools" / "kernel_resources.py")

@@ -6,9 +6,12 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warp_sphdem import isph, multigrid
-from warp_sphdem.config import SceneError, from_dict
-from warp_sphdem.schema import Scene
+from warp_sphdem.solvers import isph
+
+from warp_sphdem.solvers import multigrid
+from warp_sphdem.scene.config import SceneError
+from warp_sphdem.scene.config import from_dict
+from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
 
 wp.config.quiet = True
@@ -223,8 +226,8 @@ def test_multigrid_on_cuda_in_the_step_graph_matches_jacobi_cg_launched(monkeypa
 def test_block_galerkin_on_cuda_matches_one_thread_per_cell():
     """Level 1 from ``galerkin_fine_block`` (32 lanes a cell, a tile reduction) against the one-thread
     sums of ``galerkin_fine`` on the same GPU and PPE: equal to round-off, and bitwise the same again."""
-    from warp_sphdem.kernels import ppe_multigrid as mgk
-    from warp_sphdem.kernels import ppe_multigrid_block as mgb
+    from warp_sphdem.kernels.solvers import multigrid as mgk
+    from warp_sphdem.kernels.solvers import multigrid_block as mgb
 
     s = _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0", steps=2)
     mg, l1 = s.mg, s.mg.levels[0]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warp_sphdem.grid import NeighborGrid
+from warp_sphdem.neighbors import NeighborGrid
 
 
 def brute_counts(x, r):

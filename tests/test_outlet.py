@@ -4,8 +4,8 @@ scenes settle on a closed floor, then the 'sewer' breaks)."""
 import numpy as np
 import warp as wp
 
-from warp_sphdem.config import from_dict
-from warp_sphdem.schema import Scene
+from warp_sphdem.scene.config import from_dict
+from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
 
 wp.config.quiet = True

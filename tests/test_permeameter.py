@@ -12,9 +12,10 @@ import math
 import numpy as np
 import pytest
 
-from warp_sphdem.config import from_dict
-from warp_sphdem.metrics_coupled import ergun_coefficients, ergun_flux
-from warp_sphdem.schema import Scene
+from warp_sphdem.scene.config import from_dict
+from warp_sphdem.metrics.coupled import ergun_coefficients
+from warp_sphdem.metrics.coupled import ergun_flux
+from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
 
 RHO = 1000.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from warp_sphdem.cli import main
-from warp_sphdem.render import parse_frames
+from warp_sphdem.io.render import parse_frames
 from warp_sphdem.runner import RunOptions, run
 
 matplotlib = pytest.importorskip("matplotlib")

@@ -13,12 +13,12 @@ import h5py
 import numpy as np
 import pytest
 
-from warp_sphdem.checkpoint import load_checkpoint
-from warp_sphdem.config import load_toml
-from warp_sphdem.dem import live_slots
+from warp_sphdem.io.checkpoint import load_checkpoint
+from warp_sphdem.scene.config import load_toml
+from warp_sphdem.solvers.dem import live_slots
 from warp_sphdem.runner import RunOptions, run
-from warp_sphdem.scenes import builtin_scene_path
-from warp_sphdem.tomlw import dumps
+from warp_sphdem.scene.loading import builtin_scene_path
+from warp_sphdem.scene.tomlw import dumps
 
 
 def _run(scene, out, end, *overrides, resume=None, usd=False, resolution="auto"):
@@ -280,8 +280,8 @@ def test_resume_refuses_frames_locked_by_another_process(tmp_path):
     """A frames.h5 held open elsewhere (a viewer or a render while the run is resumed) is whole: the resume
     stops with exit 2 and leaves it in place instead of setting it aside as damaged (session 17: a render
     running beside a resume cost the resumed run its earlier frames)."""
-    from warp_sphdem.checkpoint import prune_frames
-    from warp_sphdem.config import SceneError
+    from warp_sphdem.io.checkpoint import prune_frames
+    from warp_sphdem.scene.config import SceneError
 
     path = tmp_path / "frames.h5"
     with h5py.File(path, "w") as f:

@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warp_sphdem.config import SceneError, from_dict
-from warp_sphdem.schema import Scene
+from warp_sphdem.scene.config import SceneError
+
+from warp_sphdem.scene.config import from_dict
+from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
-from warp_sphdem.supply import SITE_FREE_RADIUS
+from warp_sphdem.solvers.supply import SITE_FREE_RADIUS
 
 wp.config.quiet = True
 
@@ -38,7 +40,7 @@ def _sim(supply=None):
 
 def _ci(extra=(), device="cpu"):
     """The coupled ground-collapse box at ci (560 grains of 10 mm, 400 water particles)."""
-    from warp_sphdem.scenes import load_scene
+    from warp_sphdem.scene.loading import load_scene
 
     return Simulation(load_scene("ground-collapse", resolution="ci", overrides=list(extra)).scene, device,
                       log=lambda m: None)
@@ -100,7 +102,7 @@ def test_supply_refills_the_drained_strips_and_keeps_the_books():
     again after it; a particle
     comes back only on a dry site (no other water within half a spacing); the water at the walls and the
     water table away from the opening stay higher than without the supply."""
-    from warp_sphdem.metrics_coupled import GroundCollapse
+    from warp_sphdem.metrics.coupled import GroundCollapse
 
     out = {}
     for name, extra in (("held", CI_SUPPLY), ("free", []), ("raised", CI_RAISED)):
@@ -179,7 +181,7 @@ def test_box_supply_raises_the_table_from_below_with_the_outlet_shut():
     window's level; the refilled water is as dense as the saturated bed, not denser; between windows the
     outlet is open again and the water drains."""
     from warp_sphdem.kernels.guard import OUTLET_CLOSING
-    from warp_sphdem.metrics_coupled import GroundCollapse
+    from warp_sphdem.metrics.coupled import GroundCollapse
 
     sim = _ci(CI_BOX)
     su = sim.supply
@@ -280,7 +282,7 @@ def test_close_outlet_needs_an_outlet():
 
 
 def _soil_out_series(extra, end):
-    from warp_sphdem.metrics_coupled import GroundCollapse
+    from warp_sphdem.metrics.coupled import GroundCollapse
 
     sim = _ci(extra)
     gc = GroundCollapse(sim)

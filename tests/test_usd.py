@@ -9,7 +9,7 @@ from pxr import Sdf, Usd, UsdGeom  # noqa: E402
 
 from warp_sphdem.cli import main  # noqa: E402
 from warp_sphdem.runner import RunOptions, run  # noqa: E402
-from warp_sphdem.usd import colormap  # noqa: E402
+from warp_sphdem.io.usd import colormap
 
 # ballistic column above a floor outlet in a closed box: the lower particles fall through and retire
 HOPPER = """

@@ -1,5 +1,5 @@
 """Wet soil in the DEM solver (paper section 3.6, eq. 29): the liquid-bridge life cycle per pair, the force
-against the host model ``warp_sphdem.cohesion.bridge_force``, saturation scaling, a hanging grain, the
+against the host model ``warp_sphdem.solvers.cohesion.bridge_force``, saturation scaling, a hanging grain, the
 bridge state across a checkpoint, and the wet scenes at their ci preset. CPU device, a few particles.
 """
 
@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from warp_sphdem import cohesion
-from warp_sphdem.config import from_dict
-from warp_sphdem.schema import Scene
+from warp_sphdem.solvers import cohesion
+from warp_sphdem.scene.config import from_dict
+from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
 
 D = 0.003
@@ -206,7 +206,7 @@ def test_no_nan_at_contact_and_at_rupture_distance():
 
 def test_wet_scenes_ci_echo_cohesion(tmp_path):
     """Both wet scenes run at ci and echo kappa and water_content (and carry the dry twins' metrics)."""
-    from warp_sphdem.scenes import load_scene
+    from warp_sphdem.scene.loading import load_scene
 
     for name, twin in (("repose-cylinder-wet", "repose-cylinder"), ("ground-collapse-wet", "ground-collapse-dry")):
         for preset in ("ci", "coarse"):
@@ -254,8 +254,8 @@ def test_sinking_reach_tells_a_spreading_crater_from_a_localised_one():
     line (the paper's Fig. 7 spread), pooled only after the opening breaks."""
     from types import SimpleNamespace
 
-    from warp_sphdem.metrics_dem import OutletMotion
-    from warp_sphdem.scenes import load_scene
+    from warp_sphdem.metrics.dem import OutletMotion
+    from warp_sphdem.scene.loading import load_scene
 
     sc = load_scene("ground-collapse-dry", resolution="ci").scene
     xc, t_open = sc.domain.outlet.center[0], sc.domain.outlet.open_time
@@ -293,8 +293,8 @@ def test_table_only_contact_kernel_where_the_table_covers_the_scene(monkeypatch)
     bridge of the scene lies inside the bridge table (Table 1's wet sand), not for theta > 0.2 rad (no
     table) nor for a water content below the table's smallest volume; there it moves the grains bitwise
     as the kernel with the solve does."""
-    from warp_sphdem import dem as dem_mod
-    from warp_sphdem.kernels import dem_contact as dc
+    from warp_sphdem.solvers import dem as dem_mod
+    from warp_sphdem.kernels.solvers.dem import contact as dc
 
     table = dc.contact_forces_kernel(table_only=True)
     solve = dc.contact_forces_kernel(table_only=False)
@@ -324,7 +324,7 @@ def test_early_gather_contact_kernel_moves_grains_bitwise_as_the_default():
     """The benchmark variant ``contact_forces_kernel(early_gather=True)`` only loads the partner's bridge count
     and saturation earlier: on a wet cluster with a saturated half (so the partner's saturation enters the
     force) it moves the grains bitwise as the default kernel does."""
-    from warp_sphdem.kernels import dem_contact as dc
+    from warp_sphdem.kernels.solvers.dem import contact as dc
 
     rng = np.random.default_rng(5)
     pts = np.asarray([[(i - 1.5) * 0.99 * D, (j - 0.5) * 0.99 * D, R + k * 0.99 * D] for i in range(4)

@@ -94,7 +94,7 @@ NEIGHBOR_BYTES = 120.0
 
 
 def bench_neighbors(device, sizes, bw):
-    from warp_sphdem.grid import NeighborGrid
+    from warp_sphdem.neighbors import NeighborGrid
     from warp_sphdem.kernels import neighbors as nk
 
     out = []
@@ -240,7 +240,7 @@ def bench_scene(device, scene: str, resolution: str, sim_time: float, name: str 
                 overrides=(), tweak=None, variant: str | None = None, profile_kernels: bool = False) -> dict:
     """A built-in scene at a preset: simulated seconds per wall second over ``sim_time`` s (graph-captured
     steps, as ``warp-sphdem run`` runs them, frames and outputs aside) and the share of each stage."""
-    from warp_sphdem.scenes import load_scene
+    from warp_sphdem.scene.loading import load_scene
     from warp_sphdem.simulation import Simulation
 
     sc = load_scene(scene, resolution=resolution, gpu=wp.get_device(device).is_cuda, overrides=list(overrides)).scene
@@ -302,7 +302,7 @@ def _full_check_every_step(sim):
 
 def _contact_kernel(**changes):
     def tweak(sim):
-        from warp_sphdem.kernels import dem_contact as dc
+        from warp_sphdem.kernels.solvers.dem import contact as dc
 
         soil = sim.solvers["soil"]
         soil.contact_kernel = dc.contact_kernel_variant(soil.contact_kernel, **changes)
@@ -349,8 +349,8 @@ def _dem_block_dim(n: int):
 def bench_memory(device, kind: str, particles: int, contact_capacity: int | None = None) -> dict:
     """Allocate a ``kind`` scene (dem, isph or coupled) of about ``particles`` and run a few steps: the
     proof that it fits, with the device memory it took."""
-    from warp_sphdem.config import from_dict
-    from warp_sphdem.schema import Scene
+    from warp_sphdem.scene.config import from_dict
+    from warp_sphdem.scene.schema import Scene
     from warp_sphdem.simulation import Simulation
 
     d = 0.003
@@ -418,7 +418,7 @@ def main(argv=None):
     ap.add_argument("--isph-modes", default="ell", help="PPE operators to time: ell, matrix_free, bsr")
     ap.add_argument("--coupled-variants", default="", help="also time: jacobi (the PPE with Jacobi-CG instead of the multigrid preconditioner), fullcheck (the DEM displacement test as "
                     "its own kernel every step), bd<N> (DEM kernels at N threads per block), warpcg (the PPE "
-                    "with warp.optim.linear.cg instead of warp_sphdem.pcg), cgcg (its Chronopoulos-Gear form), fusedcg / "
+                    "with warp.optim.linear.cg instead of warp_sphdem.solvers.pcg), cgcg (its Chronopoulos-Gear form), fusedcg / "
                     "persistent (its three-launch / one-launch forms), multigrid (the PPE with the multigrid "
                     "preconditioner whatever the size), contactsolve (the contact kernel with the "
                     "toroid solve compiled in), fastmath (the contact kernel with fast_math), maxreg<N> (the contact "
@@ -429,7 +429,7 @@ def main(argv=None):
     ap.add_argument("--isph-tols", default="1e-6", help="CG tolerances to time (1e-6: the validation scenes')")
     ap.add_argument("--isph-cg", default=None, help="CG implementations to time (default auto: what the solver picks by device and size): multigrid (Warp's CG with the "
                     "multigrid V-cycle), hybrid (its hybrid cycle, multigrid.CYCLES), "
-                    "fused, persistent, cgcg (warp_sphdem.pcg's forms), warp (warp.optim.linear.cg); a multigrid name "
+                    "fused, persistent, cgcg (warp_sphdem.solvers.pcg's forms), warp (warp.optim.linear.cg); a multigrid name "
                     "+cellgalerkin: level 1's Galerkin product one thread per cell (multigrid.GALERKIN)")
     args = ap.parse_args(argv)
     wp.config.quiet = True
@@ -488,7 +488,7 @@ def main(argv=None):
             from bench_isph import bench_isph
 
             for mode in args.isph_modes.split(","):
-                from warp_sphdem import isph
+                from warp_sphdem.solvers import isph
 
                 cgs = (args.isph_cg or "auto").split(",")
                 for tol, impl in ((float(t), c) for t in args.isph_tols.split(",") for c in cgs):
@@ -505,7 +505,7 @@ def main(argv=None):
             res = "seed" if gpu else "ci"
             # the preset (10 DEM steps per contact time) and the default 20, same run; --coupled-variants
             # adds the step as it was before the fused displacement test and other DEM block sizes
-            from warp_sphdem import isph
+            from warp_sphdem.solvers import isph
 
             # "<cg_impl>": the PPE solver; "auto": the scene's default (multigrid or Jacobi-CG by size and
             # device, isph.MULTIGRID_MIN_ROWS_*); a CG form's name: that form with the Jacobi preconditioner
@@ -525,13 +525,13 @@ def main(argv=None):
                     runs.append(("-warpcg", (), None, "PPE solved by warp.optim.linear.cg (before the fused CG)",
                                  "warp"))
                 elif v == "cgcg":
-                    runs.append(("-cgcg", (), None, "PPE solved by the Chronopoulos-Gear form of warp_sphdem.pcg "
+                    runs.append(("-cgcg", (), None, "PPE solved by the Chronopoulos-Gear form of warp_sphdem.solvers.pcg "
                                  "(2 launches per iteration)", "cgcg"))
                 elif v == "fusedcg":
-                    runs.append(("-fusedcg", (), None, "PPE solved by warp_sphdem.pcg's standard form "
+                    runs.append(("-fusedcg", (), None, "PPE solved by warp_sphdem.solvers.pcg's standard form "
                                  "(3 launches per iteration)", "fused"))
                 elif v == "persistent":
-                    runs.append(("-persistent", (), None, "PPE solved by warp_sphdem.pcg's one-launch form "
+                    runs.append(("-persistent", (), None, "PPE solved by warp_sphdem.solvers.pcg's one-launch form "
                                  "(grid barrier)", "persistent"))
                 elif v == "multigrid":
                     runs.append(("-multigrid", (), None, "PPE solved by CG with the multigrid V-cycle",
@@ -550,7 +550,7 @@ def main(argv=None):
                     runs.append((f"-{v}", (), _grid_loop_unroll(int(v[6:])), f"neighbour-cell sweeps compiled with "
                                  f"max_unroll {v[6:]} (16: Warp's default, the code before)", default_cg))
                 elif v.startswith("maxreg"):
-                    from warp_sphdem.kernels import dem_contact
+                    from warp_sphdem.kernels.solvers.dem import contact as dem_contact
 
                     if not dem_contact._HAS_MAXNREG:
                         print(f"  {v}: skipped, Warp {wp.__version__} has no cuda_max_registers (1.20 has)")

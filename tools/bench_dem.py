@@ -31,8 +31,8 @@ __all__ = ["bench_dem", "bench_boxes", "dense_scene"]
 
 def dense_scene(n: int, cohesion: bool = False, *, d: float = 0.003, soil: dict | None = None):
     """A scene dict for about ``n`` particles in a cubic box, every DEM feature on."""
-    from warp_sphdem.config import from_dict
-    from warp_sphdem.schema import Scene
+    from warp_sphdem.scene.config import from_dict
+    from warp_sphdem.scene.schema import Scene
 
     s = 0.98 * d
     side = max(1, round(n ** (1.0 / 3.0)))
@@ -55,7 +55,7 @@ def bench_dem(device: str, sizes: list[int], steps: int, cohesion: bool = False,
     """``kernel_options``: contact-kernel variant (keyword arguments of
     ``kernels.dem_contact.contact_forces_kernel``, e.g. ``{"early_gather": True}``); the names get a
     ``+key`` suffix for each option set."""
-    from warp_sphdem.kernels import dem_contact as dc
+    from warp_sphdem.kernels.solvers.dem import contact as dc
     from warp_sphdem.simulation import Simulation
 
     out = []
@@ -117,8 +117,8 @@ def skin_sweep(n: int = 4000, steps: int = 400, skins=(0.05, 0.1, 0.15, 0.2, 0.3
     """Rebuilds and list length against the skin for a packing that flows: the dense block of
     :func:`dense_scene` collapsing from a box twice its width after its side walls are removed (the
     grains spread at up to ~sqrt(g h)), the case where rebuilds cost most."""
-    from warp_sphdem.config import from_dict
-    from warp_sphdem.schema import Scene
+    from warp_sphdem.scene.config import from_dict
+    from warp_sphdem.scene.schema import Scene
     from warp_sphdem.simulation import Simulation
 
     out = []
@@ -156,7 +156,7 @@ def bench_boxes(device: str, resolution: str = "seed", steps: int = 400, *, open
     opened at ``open_time`` s (the scenes open at 0.3 s; earlier here to keep the untimed settle short), run
     uncaptured to ``settle`` s, then ``steps`` DEM steps timed (graph-captured on CUDA, as ``advance`` runs
     them). Flowing grains: the case where separated bridged pairs are many (bench/NOTES.md, "Cohesion cost")."""
-    from warp_sphdem.scenes import load_scene
+    from warp_sphdem.scene.loading import load_scene
     from warp_sphdem.simulation import Simulation
 
     out = []

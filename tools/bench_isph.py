@@ -22,8 +22,8 @@ __all__ = ["bench_isph", "bench_warp_example_sph", "block_scene"]
 def block_scene(n: int, d: float = 0.003, tol: float = 1e-6):
     """A water block of about n particles (square footprint, height 2 x side) in a walled tank with room
     to slosh (tank 2 x the block in x)."""
-    from warp_sphdem.config import from_dict
-    from warp_sphdem.schema import Scene
+    from warp_sphdem.scene.config import from_dict
+    from warp_sphdem.scene.schema import Scene
 
     side = max(2, int(round((n / 2.0) ** (1.0 / 3.0))))
     L, H = side * d, 2 * side * d
@@ -40,12 +40,12 @@ def block_scene(n: int, d: float = 0.003, tol: float = 1e-6):
 
 def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell", tol: float = 1e-6,
                cg_impl: str = "fused") -> list[dict]:
-    """Full ISPH step on :func:`block_scene`; ``ppe_mode`` one of ``warp_sphdem.isph.PPE_MODES``, ``tol``
+    """Full ISPH step on :func:`block_scene`; ``ppe_mode`` one of ``warp_sphdem.solvers.isph.PPE_MODES``, ``tol``
     the CG relative tolerance (1e-6: that of the dam-break and hydrostatic validation scenes), ``cg_impl``
     "auto" (the solver's own choice by device and size), "multigrid" (the V-cycle), "hybrid" (the hybrid
-    cycle) or one of ``warp_sphdem.isph.CG_IMPLS`` (with Jacobi); a multigrid name + "+cellgalerkin": level
+    cycle) or one of ``warp_sphdem.solvers.isph.CG_IMPLS`` (with Jacobi); a multigrid name + "+cellgalerkin": level
     1's Galerkin product one thread a cell."""
-    from warp_sphdem import multigrid
+    from warp_sphdem.solvers import multigrid
 
     # "<impl>+cellgalerkin": level 1's Galerkin product one thread per cell (multigrid.GALERKIN = "cell")
     cg_impl, plus, variant = cg_impl.partition("+")
@@ -60,7 +60,7 @@ def bench_isph(device: str, sizes: list[int], steps: int, ppe_mode: str = "ell",
 
 
 def _bench_sizes(device, sizes, steps, ppe_mode, tol, cg_impl, extra_tag) -> list[dict]:
-    from warp_sphdem import isph
+    from warp_sphdem.solvers import isph
     from warp_sphdem.simulation import Simulation
 
     out = []

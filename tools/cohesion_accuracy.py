@@ -153,8 +153,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()
-    from warp_sphdem import cohesion as hc
-    from warp_sphdem.kernels import cohesion as kc
+    from warp_sphdem.solvers import cohesion as hc
+    from warp_sphdem.kernels.solvers import cohesion as kc
 
     gamma = 0.0728
     r1, r2, gap, v, th = sample(args.samples)

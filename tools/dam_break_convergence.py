@@ -18,8 +18,12 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from warp_sphdem.metrics_sph import MARTIN_MOYCE_A, DamBreak, load_martin_moyce
-from warp_sphdem.scenes import load_scene
+from warp_sphdem.metrics.sph import MARTIN_MOYCE_A
+
+from warp_sphdem.metrics.sph import DamBreak
+
+from warp_sphdem.metrics.sph import load_martin_moyce
+from warp_sphdem.scene.loading import load_scene
 from warp_sphdem.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,7 +51,7 @@ def run(ratio: int, alpha: float = 0.01, end: float = 0.19, extra=()) -> dict:
 
 def hydrostatic(alpha: float) -> dict:
     """The hydrostatic tank (ci preset) with relaxation ``alpha``: metrics "hydrostatic"."""
-    from warp_sphdem.metrics_sph import Hydrostatic
+    from warp_sphdem.metrics.sph import Hydrostatic
 
     sc = load_scene("hydrostatic", resolution="ci", overrides=[f"water.relaxation={alpha}"]).scene
     sim = Simulation(sc, "cpu", log=lambda m: None)

@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     wp.config.quiet = True
     wp.init()
     import warp_sphdem.kernels as pkg
-    from warp_sphdem.kernels import dem_contact as dc
+    from warp_sphdem.kernels.solvers.dem import contact as dc
 
     if args.grid_loop_unroll is not None:
         from bench import set_grid_loop_unroll

@@ -19,7 +19,7 @@ from bench_isph import block_scene
 
 
 def run(device: str, n: int, preconditioner: str, steps: int) -> dict:
-    from warp_sphdem import isph
+    from warp_sphdem.solvers import isph
     from warp_sphdem.simulation import Simulation
 
     saved, isph.PRECONDITIONER = isph.PRECONDITIONER, preconditioner

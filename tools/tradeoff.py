@@ -108,7 +108,7 @@ def main(argv=None):
     import warp as wp
 
     wp.config.quiet = True
-    from warp_sphdem.scenes import builtin_scene_names
+    from warp_sphdem.scene.loading import builtin_scene_names
 
     names = builtin_scene_names()
     chosen = args.studies.split(",") if args.studies else [s for s in STUDIES if not args.quick or s in QUICK]

@@ -29,7 +29,7 @@ def main(argv=None) -> int:
     wp.config.quiet = True
     from bench import set_grid_loop_unroll as set_unroll, state_digest
     from warp_sphdem import kernels
-    from warp_sphdem.scenes import load_scene
+    from warp_sphdem.scene.loading import load_scene
     from warp_sphdem.simulation import Simulation
 
     forms = (16, kernels.GRID_LOOP_MAX_UNROLL)

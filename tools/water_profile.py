@@ -40,7 +40,7 @@ def profile(run_dir: str, bands, every: int = 1) -> list[dict]:
 
 def _box_x(run_dir: str) -> tuple[float, float]:
     """The box's x walls (m) from the run's resolved scene."""
-    from warp_sphdem.config import load_toml
+    from warp_sphdem.scene.config import load_toml
 
     dom = load_toml(f"{run_dir}/scene.toml")["domain"]
     return float(dom["lo"][0]), float(dom["hi"][0])

@@ -6,7 +6,7 @@ resolution), and writes ``docs/wet_discharge.json`` (discharged mass over time,
 flow rates, where the grains move) and ``docs/wet_discharge.png``. The paper: with cohesion the outflow is
 much lower and the motion concentrates around the opening; with a larger cohesion the mass stands and
 the outflow stops. "Near the outlet" and "moving" are defined by the ``outlet_motion`` metric
-(warp_sphdem.metrics_dem): within 2 outlet widths of the opening, faster than 0.1 sqrt(2 g d).
+(warp_sphdem.metrics.dem): within 2 outlet widths of the opening, faster than 0.1 sqrt(2 g d).
 A kappa given here is the scene's ``soil.kappa``: ground-collapse-wet holds it at 3 mm grains
 (``soil.kappa_reference_diameter``), so a coarse (6 mm) run uses twice it; each row's ``kappa`` is the factor
 used, ``kappa_scene`` the one given. To hold kappa fixed instead, run the scene with
@@ -40,7 +40,7 @@ def run_case(label: str, scene: str, resolution: str, kappa: float | None, end_t
 
     over = [f"scene.metrics={METRICS}"]
     if opening is not None:  # the slot's width along x (m); its extent in y stays the preset's
-        from warp_sphdem.scenes import load_scene
+        from warp_sphdem.scene.loading import load_scene
 
         depth = load_scene(scene, resolution=resolution, gpu=device != "cpu").scene.domain.outlet.size[1]
         over.append(f"domain.outlet.size=[{opening}, {depth}]")
@@ -114,7 +114,7 @@ def main(argv=None):
     kappas = [float(k) for k in args.kappas.split(",") if k.strip()] or [None, 15.0, args.large_kappa]
     base = [] if args.no_dry else [("dry", "ground-collapse-dry", None)]
     if None in kappas:  # the scene's own kappa, named in the label
-        from warp_sphdem.scenes import load_scene
+        from warp_sphdem.scene.loading import load_scene
 
         k_scene = load_scene("ground-collapse-wet", resolution=args.resolution, gpu=args.device != "cpu").scene.soil.kappa
     base += [(f"wet kappa={k_scene:g} (scene)" if k is None else f"wet kappa={k:g}", "ground-collapse-wet", k)

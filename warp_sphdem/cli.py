@@ -63,8 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_list() -> int:
-    from .config import SceneError
-    from .scenes import builtin_scene_names, load_scene
+    from warp_sphdem.scene.config import SceneError
+    from warp_sphdem.scene.loading import builtin_scene_names
+    from warp_sphdem.scene.loading import load_scene
 
     rows = []
     for name in builtin_scene_names():
@@ -87,7 +88,7 @@ def _cmd_list() -> int:
 
 
 def _count(scene) -> str:
-    from .builder import build_phase
+    from warp_sphdem.scene.builder import build_phase
 
     parts = []
     for phase in ("soil", "water"):
@@ -108,7 +109,7 @@ def quiet_warp():
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from .config import SceneError
+    from warp_sphdem.scene.config import SceneError
 
     try:
         if args.command == "list":
@@ -117,26 +118,26 @@ def main(argv=None) -> int:
             if args.scene is None and args.resume is None:
                 raise SceneError("run: a SCENE (built-in name or .toml path) or --resume RUN_DIR is required")
             quiet_warp()
-            from .runner import RunOptions, run
+            from warp_sphdem.runner import RunOptions, run
 
             res = run(RunOptions(scene=args.scene, device=args.device, out=args.out, end_time=args.end_time,
                                  resolution=args.resolution, overrides=tuple(args.overrides), quiet=args.quiet,
                                  usd=args.usd, resume=args.resume))
             return res.exit_code
         if args.command == "export-usd":
-            from .usd import export_usd
+            from warp_sphdem.io.usd import export_usd
 
             return export_usd(args.run_dir, stride=args.stride, fields=args.fields, ascii=args.ascii,
                               color_by=args.color_by)
         if args.command == "render":
-            from .render import render_run
+            from warp_sphdem.io.render import render_run
 
             return render_run(args.run_dir, field=args.field, slice_spec=args.slice, frames=args.frames)
     except SceneError as e:
         sys.stderr.write(f"warp-sphdem: error: {e}\n")
         return EXIT_BAD_INPUT
     except ModuleNotFoundError as e:
-        if e.name in ("warp_sphdem.usd", "warp_sphdem.render"):
+        if e.name in ("warp_sphdem.io.usd", "warp_sphdem.io.render"):
             sys.stderr.write(f"warp-sphdem: error: {args.command} is not available in this build\n")
             return EXIT_INTERNAL
         raise

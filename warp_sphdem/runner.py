@@ -15,9 +15,11 @@ from pathlib import Path
 
 import warp as wp
 
-from .config import SceneError, to_dict
-from .scenes import load_scene
-from .tomlw import dumps
+from warp_sphdem.scene.config import SceneError
+
+from warp_sphdem.scene.config import to_dict
+from warp_sphdem.scene.loading import load_scene
+from warp_sphdem.scene.tomlw import dumps
 
 __all__ = ["RunOptions", "run", "RunResult"]
 
@@ -71,7 +73,7 @@ class Progress:
 
 
 def resolve_device(name: str | None) -> str:
-    from .simulation import default_device
+    from warp_sphdem.simulation import default_device
 
     if name is None:
         return default_device()
@@ -97,8 +99,8 @@ def _say(opts: RunOptions, msg: str):
 
 
 def run(opts: RunOptions) -> RunResult:
-    from .metrics import make_metrics
-    from .simulation import Simulation
+    from warp_sphdem.metrics.registry import make_metrics
+    from warp_sphdem.simulation import Simulation
 
     device = resolve_device(opts.device)
     gpu = device.startswith("cuda")
@@ -125,7 +127,7 @@ def run(opts: RunOptions) -> RunResult:
     if resume_dir is None:
         metrics = make_metrics(sim)
     else:
-        from .checkpoint import restore_checkpoint
+        from warp_sphdem.io.checkpoint import restore_checkpoint
 
         restore_checkpoint(sim, resume_dir / "checkpoint.h5")
         metrics = _metrics_at_start(sim, resume_dir / "frames.h5")
@@ -159,9 +161,9 @@ def _metrics_at_start(sim, path):
     checkpoint's constants (the fitted masses, radii, fixed flags) with the first frame's per-particle fields
     (positions, velocities, active flags) at t = 0, then puts the checkpoint's state back. Without a frame
     at step 0 (none written yet) they are built on the checkpoint."""
-    from .metrics import make_metrics
-    from .output import read_frames
-    from .simulation import frame_array
+    from warp_sphdem.metrics.registry import make_metrics
+    from warp_sphdem.io.frames import read_frames
+    from warp_sphdem.simulation import frame_array
 
     first = None
     if Path(path).exists():
@@ -197,7 +199,7 @@ def _metrics_at_start(sim, path):
 
 def _replay_metrics(sim, metrics, path):
     """Feed the frames a resumed run already wrote to fresh metric plugins, so time series continue."""
-    from .output import read_frames
+    from warp_sphdem.io.frames import read_frames
 
     t, step = sim.time, sim.step_count
     try:
@@ -210,10 +212,14 @@ def _replay_metrics(sim, metrics, path):
 
 
 def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
-    from .checkpoint import Snapshot, prune_frames, restore_checkpoint, save_checkpoint
-    from .output import FrameWriter, write_json_atomic
-    from .dem import ContactOverflow
-    from .simulation import Diverged
+    from warp_sphdem.io.checkpoint import Snapshot
+    from warp_sphdem.io.checkpoint import prune_frames
+    from warp_sphdem.io.checkpoint import restore_checkpoint
+    from warp_sphdem.io.checkpoint import save_checkpoint
+    from warp_sphdem.io.frames import FrameWriter
+    from warp_sphdem.io.frames import write_json_atomic
+    from warp_sphdem.solvers.dem import ContactOverflow
+    from warp_sphdem.simulation import Diverged
 
     scene = sim.scene
     t_cfg = scene.time
@@ -228,7 +234,7 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
     if resume_dir is not None and metrics:
         _replay_metrics(sim, metrics, out / "frames.h5")
     if scene.output.usd:
-        from .usd import UsdWriter
+        from warp_sphdem.io.usd import UsdWriter
 
         usd = UsdWriter(out / "scene.usdc", sim, append=resume_dir is not None)
     per_frame = max(1, int(round(t_cfg.output_interval / sim.dt)))

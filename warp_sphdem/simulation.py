@@ -12,7 +12,7 @@ offers:
 The step (one outer step of ``dt`` seconds): the water solver, if any, advances by ``dt``; the soil solver
 advances by ``substeps`` DEM steps of ``dt / substeps``; a coupling solver, when the scene couples the
 phases, owns both and orders them itself. Then each phase passes the boundary/guard kernel, and a
-groundwater supply (``water.supply``, :mod:`warp_sphdem.supply`) puts retired water back along its walls.
+groundwater supply (``water.supply``, :mod:`warp_sphdem.solvers.supply`) puts retired water back along its walls.
 """
 
 from __future__ import annotations
@@ -24,11 +24,12 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .builder import build_phase
-from .config import SceneError
-from .kernels import guard as gk
-from .schema import WALL_NAMES, Scene
-from .state import Particles, make_particles
+from warp_sphdem.scene.builder import build_phase
+from warp_sphdem.scene.config import SceneError
+from warp_sphdem.kernels import guard as gk
+from warp_sphdem.scene.schema import WALL_NAMES
+from warp_sphdem.scene.schema import Scene
+from warp_sphdem.state import Particles, make_particles
 
 __all__ = ["Simulation", "Diverged", "GuardTrip"]
 
@@ -109,7 +110,7 @@ class Simulation:
         self.step_dev = wp.zeros(1, dtype=wp.int32, device=self.device)
         self.supply = None
         if self.water is not None and scene.water.supply.enabled:
-            from .supply import WaterSupply
+            from warp_sphdem.solvers.supply import WaterSupply
 
             self.supply = WaterSupply(self)
         self.use_graph = self.device.is_cuda and scene.time.cuda_graph
@@ -152,21 +153,21 @@ class Simulation:
         solvers = {}
         if self.soil is not None:
             if m.dem:
-                from .dem import DemSolver
+                from warp_sphdem.solvers.dem import DemSolver
 
                 solvers["soil"] = DemSolver(self, self.soil)
                 if self.scene.soil.settle_time > 0.0 and self._presettle:
                     self._settle(solvers["soil"], self.scene.soil.settle_time)
             else:
-                from .ballistic import BallisticSolver
+                from warp_sphdem.solvers.ballistic import BallisticSolver
 
                 solvers["soil"] = BallisticSolver(self, self.soil)
         if self.water is not None:
-            from .isph import IsphSolver
+            from warp_sphdem.solvers.isph import IsphSolver
 
             solvers["water"] = IsphSolver(self, self.water)
         if m.coupling:
-            from .coupling import CouplingSolver
+            from warp_sphdem.solvers.coupling import CouplingSolver
 
             solvers["coupling"] = CouplingSolver(self, solvers.get("soil"), solvers.get("water"))
         return solvers
@@ -176,7 +177,7 @@ class Simulation:
         step, then every grain brought to rest (velocity and spin zeroed; contact springs and bridges kept,
         so the bed stays in the equilibrium it reached). Runs before the water solver and the coupling are
         built, so the pore water is laid into the settled bed at rest density
-        (:meth:`warp_sphdem.coupling.CouplingSolver._initial_pore_water`) instead of being squeezed out by
+        (:meth:`warp_sphdem.solvers.coupling.CouplingSolver._initial_pore_water`) instead of being squeezed out by
         the compaction of the fill in the first steps of the coupled run. Not part of the simulated time."""
         p = dem.p
         if p.count == 0:

@@ -69,7 +69,7 @@ def _pad(a: np.ndarray, n: int) -> np.ndarray:
 
 
 def make_particles(phase: str, host: dict, density: float, device) -> Particles:
-    """Upload a phase built by :func:`warp_sphdem.builder.build_phase`; mass from the sphere volume
+    """Upload a phase built by :func:`warp_sphdem.scene.builder.build_phase`; mass from the sphere volume
     (soil) or from the cubic cell of the lattice spacing (water: m = rho d^3)."""
     n = len(host["position"])
     m = max(n, 1)

@@ -1,0 +1,2 @@
+"""Run outputs: frames (``frames``, HDF5), checkpoints (``checkpoint``), USD stages (``usd``) and
+quick-look PNGs (``render``)."""

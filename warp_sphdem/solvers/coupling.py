@@ -1,0 +1,248 @@
+"""SPH-DEM coupling solver: the interaction-force model of the paper (section 2, 3.1, 3.4) on top of the
+ISPH water solver and the DEM soil solver (device code in :mod:`warp_sphdem.kernels.solvers.coupling`).
+
+One outer step of ``dt`` (device work only, fixed launch sequence, no allocation):
+
+1. neighbours: two :class:`~warp_sphdem.neighbors.NeighborGrid` of their own for the cross-phase queries, one
+   over the soil and one over the water, cell = the SPH support radius 2.4 d (the DEM's grid has
+   contact-sized cells, the ISPH's also holds its wall particles);
+2. porosity eps and solid velocity at each water particle (``porosity``, ``solid_velocity`` water fields);
+   apparent density eps rho_f, C_r(eps) and the porous PPE of eq. 2, 3, 19 are then the ISPH's;
+3. at each grain: Shepard-interpolated intrinsic fluid velocity, porosity and a least-squares pressure
+   gradient; drag (eq. 21) and buoyancy -grad P V_s (eq. 20); saturation from the water around it;
+4. reaction of the drag on the water (``resistance`` gamma of eq. 16), exactly opposite in sum;
+5. soil ``external_force`` = drag + buoyancy; then ``water.step(dt)`` and ``substeps`` soil steps of
+   ``dt / substeps``.
+
+Frozen over the DEM sub-steps (evaluated once per SPH step from the state at its start): the porosity
+field, the fluid velocity and pressure gradient at each grain and therefore the drag and buoyancy forces
+(``external_force``, N: the drag does not follow the grain's velocity change within the sub-steps), and
+the saturation (which scales cohesion). The water's resistance gamma^n is explicit, as eq. 16 has it, and
+the buoyancy uses the pressure of the previous SPH solve (zero on the very first step).
+
+Set-up: the pore water is initialised at rest density (``_initial_pore_water``): each water particle of a
+porous region gets the mass of the pore water of its lattice cell, eps_j rho_f V_cell with the kernel
+porosity eps_j, then any excess of its kernel sum over eps_j rho_f is removed. The builder's lattice is
+uniform for the region's nominal porosity, while a bed's porosity is not (more pore space next to walls);
+without this, wall-adjacent water read as free surface inside the bed (see tests/test_coupling.py).
+
+Time step: the explicit drag is resolved while it relaxes the relative velocity by less than its own value
+per step. With the linear Ergun coefficient K at the porosity floor ``coupling.porosity_min`` for the
+smallest grain, the fluid's rate eps K / C_r and a grain's rate rho_f eps K / ((1 - eps) rho_s) must stay
+below 1 / dt: ``dt_limit`` = 1 / max rate, ``dt_suggested`` = dt_limit / 2. The non-linear (b, Wen-Yu)
+terms grow with speed (a fast jet into the outlet); where a grain's combined rate exceeds 1 / dt the
+kernel caps its drag at the value that relaxes v_r in one step (``kernels.coupling.drag_step_cap``),
+equal and opposite on both phases: stable, and exact wherever the drag is resolved.
+"""
+
+from __future__ import annotations
+
+
+import numpy as np
+import warp as wp
+
+from warp_sphdem.neighbors import NeighborGrid
+from warp_sphdem.kernels.solvers import coupling as ck
+
+__all__ = ["CouplingSolver", "SATURATION_SHEPARD_RANGE"]
+
+# Shepard sum of the water around a grain below which it is dry and above which it is submerged (1/2 on
+# the free surface): the saturated cohesion switches on over about one kernel radius around the water table
+SATURATION_SHEPARD_RANGE = (0.25, 0.75)
+
+
+class CouplingSolver:
+    """Owns the order of the coupled step; see the module docstring. ``CouplingSolver(sim, soil, water)``."""
+
+    def __init__(self, sim, soil_solver, water_solver):
+        from warp_sphdem.scene.config import SceneError
+
+        if soil_solver is None or water_solver is None or not hasattr(soil_solver, "external_force"):
+            raise SceneError(f"{sim.scene.scene.name}: modules.coupling: needs DEM soil and SPH water particles")
+        self.sim = sim
+        self.soil = soil_solver
+        self.water = water_solver
+        sc = sim.scene
+        self.ps, self.pw = ps, pw = soil_solver.p, water_solver.p
+        self.device = dev = ps.device
+        self.h = float(water_solver.h)
+        self.support = 2.0 * self.h
+        cp = sc.coupling
+
+        dom = sc.domain
+        pad = 3.0 * self.support
+        lo, hi = np.asarray(dom.lo) - pad, np.asarray(dom.hi) + pad
+        self.soil_grid = NeighborGrid(lo, hi, self.support, max(ps.count, 1), device=dev)
+        self.water_grid = NeighborGrid(lo, hi, self.support, max(pw.count, 1), device=dev)
+
+        ns, nw = max(ps.count, 1), max(pw.count, 1)
+        self.solid_velocity = pw.add_field("solid_velocity", wp.vec3)
+        self.force_on_fluid = pw.add_field("force_on_fluid", wp.vec3)
+        self.drag = ps.add_field("drag", wp.vec3)
+        self.buoyancy = ps.add_field("buoyancy", wp.vec3)
+        self.shepard = ps.add_field("water_shepard", float)
+        self.eps_s = ps.add_field("fluid_porosity", float, init=np.ones(ns, np.float32))
+        self.u_s = ps.add_field("fluid_velocity", wp.vec3)
+
+        prm = ck.DragParams()
+        prm.rho_f = float(sc.water.density)
+        prm.nu = float(sc.water.kinematic_viscosity)
+        prm.alpha_c = float(cp.ergun_alpha)
+        prm.beta_c = float(cp.ergun_beta)
+        prm.eps_switch = float(cp.wen_yu_switch)
+        prm.eps_min = float(cp.porosity_min)
+        prm.h = self.h
+        prm.sat_lo, prm.sat_hi = SATURATION_SHEPARD_RANGE
+        prm.dt = 0.0  # set per step; 0 at set-up: no cap
+        self.prm = prm
+        self.eps_min = float(cp.porosity_min)
+        r = ps.radius.numpy()[: ps.count] if ps.count else np.array([0.5 * sc.soil.diameter])
+        self.d_min = float(2.0 * r.min())
+        self._nw = nw
+        self.update_porosity()
+        if self.pw.count and self.ps.count:
+            self._initial_pore_water()
+            self.update_porosity()
+
+    def _initial_pore_water(self):
+        """Water particles of a porous region (``porosity < 1``) carry the pore water of their lattice cell:
+        m_j = eps_j rho_f V_cell with eps_j the kernel porosity at set-up, i.e. m_j x eps_j / eps_region.
+
+        The builder places them on a uniform lattice for the region's nominal porosity, but the bed's
+        porosity is not uniform: within ~d of a wall a packing holds up to twice the bulk pore space
+        (measured at 3 mm hcp: eps 0.53 at the wall-adjacent water particles against 0.34 inside). With the
+        nominal mass those particles read rho / (eps rho_f) ~ 0.6-0.9, which the number-density criterion
+        takes for a free surface: Dirichlet P = 0 rows along every wall inside the saturated bed, a pressure
+        sink that drove ~1 m/s of spurious flow into the walls and blew the seed run up within 0.03 s even
+        with the grains fixed and the outlet closed. The fitted masses travel with a checkpoint
+        (``state_arrays``), since the bed they were fitted to (after any pre-settle) has moved since."""
+        from warp_sphdem.scene.builder import water_region_porosity
+
+        sc = self.sim.scene
+        nom = water_region_porosity(sc)
+        n = len(nom)  # the regions' particles; any after them are the supply's reserve (inactive, not fitted)
+        if n > self.pw.count or not np.any(nom < 1.0):
+            return
+        eps = self.pw.fields["porosity"].numpy()[:n].astype(np.float64)
+        m = self.pw.mass.numpy()[:n].astype(np.float64)
+        porous = nom < 1.0
+        m[porous] *= eps[porous] / nom[porous]
+        full = self.pw.mass.numpy()
+        full[:n] = m.astype(np.float32)
+        self.pw.mass.assign(full)
+        # then at rest density: the kernel sum of the porous lattice (spacing d / eps^(1/3), kernel of d)
+        # reads a few % above eps rho_f (measured 6 % at 3 mm, 10-16 % next to walls), which eq. 19's
+        # relaxation pushes out through the water table as spurious seepage (6 mm rise in 0.03 s). Only an
+        # excess is removed (a cut support at the free surface or the open outlet reads low, as in
+        # kernels.ppe.density_error); a few Jacobi passes, since the sum depends on the neighbours' masses.
+        rho_f = float(sc.water.density)
+        for _ in range(3):
+            self.water.stage_neighbors()
+            self.water.stage_predictor(0.0)
+            rho = self.pw.fields["density"].numpy()[:n].astype(np.float64)
+            fac = np.minimum(1.0, eps * rho_f / np.maximum(rho, 1e-30))
+            m[porous] *= fac[porous]
+            full[:n] = m.astype(np.float32)
+            self.pw.mass.assign(full)
+
+    # ---- time step ------------------------------------------------------------------------------------
+    def _rates(self):
+        sc = self.sim.scene
+        e = self.eps_min
+        a_s = sc.coupling.ergun_alpha * sc.water.kinematic_viscosity * (1.0 - e) / (e ** 3 * self.d_min ** 2)
+        k = (1.0 - e) * a_s * e  # linear Ergun K (1/s) at eps_min, cf. kernels.closures
+        c_r = 1.0 + 0.34 * (1.0 - e) / e
+        fluid = e * k / c_r
+        grain = sc.water.density * e * k / ((1.0 - e) * sc.soil.density)
+        return fluid, grain
+
+    def dt_limit(self) -> float:
+        fluid, grain = self._rates()
+        rate = max(fluid, grain)
+        return 1.0 / rate if rate > 0 else float("inf")
+
+    def dt_suggested(self) -> float:
+        return 0.5 * self.dt_limit()
+
+    def limit_reason(self) -> str:
+        fluid, grain = self._rates()
+        who = "water" if fluid >= grain else "grain"
+        return (f"explicit drag: dt <= 1 / ({who} relaxation rate {max(fluid, grain):.3g} 1/s) with the linear "
+                f"Ergun term at coupling.porosity_min = {self.eps_min:g}, d = {self.d_min:.3g} m")
+
+    # ---- the step ---------------------------------------------------------------------------------------
+    def build_grids(self):
+        ps, pw = self.ps, self.pw
+        self.soil_grid.build(ps.x, ps.active, ps.count)
+        self.water_grid.build(pw.x, pw.active, pw.count)
+
+    def launch_porosity(self):
+        ps, pw = self.ps, self.pw
+        wp.launch(ck.porosity_at_fluid, dim=pw.count,
+                  inputs=[self.soil_grid.view, self.sim.boundary, ps.x, ps.v, ps.radius, pw.x, pw.active, self.h,
+                          self.eps_min, pw.fields["porosity"], self.solid_velocity], device=self.device)
+
+    def launch_interaction(self):
+        ps, pw = self.ps, self.pw
+        wp.launch(ck.fluid_at_soil, dim=ps.count,
+                  inputs=[self.water_grid.view, pw.x, pw.v, pw.fields["pressure"], pw.mass, pw.fields["porosity"],
+                          pw.active, ps.x, ps.v, ps.radius, ps.mass, ps.active, ps.fixed, self.prm, self.drag,
+                          self.buoyancy,
+                          self.shepard, ps.saturation, self.eps_s, self.u_s], device=self.device)
+        wp.launch(ck.reaction_on_fluid, dim=pw.count,
+                  inputs=[self.soil_grid.view, ps.x, self.drag, self.shepard, ps.active, pw.x, pw.mass,
+                          pw.fields["porosity"], pw.active, self.prm.rho_f, self.h, self.force_on_fluid,
+                          pw.fields["resistance"]], device=self.device)
+        wp.launch(ck.add_external_force, dim=ps.count, inputs=[self.drag, self.buoyancy, self.soil.external_force],
+                  device=self.device)
+
+    def update_porosity(self):
+        """Grids, porosity and interaction forces from the current state (also used at set-up and after a
+        checkpoint load, so frames and metrics at t = 0 see the porosity)."""
+        if self.ps.count == 0 or self.pw.count == 0:
+            return
+        self.build_grids()
+        self.launch_porosity()
+        self.launch_interaction()
+
+    def step(self, dt: float, substeps: int = 1):
+        self.prm.dt = float(dt)
+        self.update_porosity()
+        # in sequence: a second stream for the water step beside the sub-steps failed graph capture on an
+        # H100 (CUDA error 904, unjoined work when the DEM's wp.capture_if pauses the capture; bench/NOTES.md)
+        self.water.step(dt)
+        self.soil.substeps(dt, substeps)
+
+    def after_load(self):
+        self.update_porosity()
+
+    # ---- reporting --------------------------------------------------------------------------------------
+    def stats(self) -> dict:
+        ps, pw = self.ps, self.pw
+        if ps.count == 0 or pw.count == 0:
+            return {}
+        lw = pw.active.numpy()[: pw.count] != 0
+        ls = ps.active.numpy()[: ps.count] != 0
+        eps = pw.fields["porosity"].numpy()[: pw.count][lw]
+        sat = ps.saturation.numpy()[: ps.count][ls]
+        # all rows: a particle retired after the forces were computed still holds its share of them
+        fd = self.drag.numpy()[: ps.count].astype(np.float64)
+        ff = self.force_on_fluid.numpy()[: pw.count].astype(np.float64)
+        scale = float(np.abs(fd).sum()) or 1.0
+        return {
+            "porosity_min": float(eps.min()) if eps.size else None,
+            "porosity_mean": float(eps.mean()) if eps.size else None,
+            "saturated_fraction": float((sat > 0.5).mean()) if sat.size else None,
+            "drag_max_n": float(np.linalg.norm(fd, axis=1).max()) if fd.size else 0.0,
+            # action and reaction: |sum F_soil + sum F_fluid| / sum |F_soil|
+            "momentum_imbalance_rel": float(np.linalg.norm(fd.sum(0) + ff.sum(0)) / scale),
+        }
+
+    def state_arrays(self) -> dict:
+        # every coupling quantity is recomputed from the phases' state at the start of a step; the pore
+        # water masses were fitted at set-up to the (possibly pre-settled) bed, so they travel with a
+        # checkpoint rather than being refitted to a bed that has since moved
+        return {"water_mass": self.pw.mass}
+
+    def device_bytes(self) -> int:
+        return int(self.soil_grid.bytes + self.water_grid.bytes)
