@@ -91,7 +91,7 @@ def bench_dem(device: str, sizes: list[int], steps: int, cohesion: bool = False,
                 dem.step(dt)
         wp.synchronize_device(sim.device)
         wall = time.perf_counter() - t0
-        dem.check()
+        dem.check(0)
         dem_bytes = p.bytes() + dem.device_bytes()
         lens = dem.list_lengths()
         out.append({
@@ -140,7 +140,7 @@ def skin_sweep(n: int = 4000, steps: int = 400, skins=(0.05, 0.1, 0.15, 0.2, 0.3
             for _ in range(steps):
                 dem.step(sim.dt)
             wall = time.perf_counter() - t0
-            dem.check()
+            dem.check(0)
             lens = dem.list_lengths()
             vmax = float(np.linalg.norm(sim.soil.v.numpy(), axis=1).max())
             out.append({"skin": skin, "cohesion": cohesion, "particles": int(sim.soil.count), "steps": steps,
@@ -178,7 +178,7 @@ def bench_boxes(device: str, resolution: str = "seed", steps: int = 400, *, open
         sim.advance(steps)
         wp.synchronize_device(sim.device)
         wall = time.perf_counter() - t0
-        dem.check()
+        dem.check(0)
         lens = dem.list_lengths()
         st = dem.stats()
         out.append({

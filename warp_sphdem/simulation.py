@@ -1,18 +1,13 @@
-"""The simulation: particles of each phase on one device, the solvers a scene switches on, the step.
+"""The simulation: a scene's model, state and controls on one device, the solvers its modules switch on, and
+the step.
 
-A solver (``BallisticSolver``, ``DemSolver``, ``IsphSolver``) is built as ``Solver(sim, particles)`` and
-offers:
-
-- ``dt_limit()``: the largest stable time step in s (a hard limit; requests above it are refused or
-  reduced), and ``dt_suggested()``: the step it picks when the scene gives none;
-- ``step(dt)``: advance its phase by ``dt`` seconds with device work only (no host synchronisation, no
-  allocation), so that a sequence of steps can be captured in a CUDA graph;
-- ``stats()``: a dict of host-side statistics for ``summary.json`` (may synchronise; called per frame).
-
-The step (one outer step of ``dt`` seconds): the water solver, if any, advances by ``dt``; the soil solver
-advances by ``substeps`` DEM steps of ``dt / substeps``; a coupling solver, when the scene couples the
-phases, owns both and orders them itself. Then each phase passes the boundary/guard kernel, and a
-groundwater supply (``water.supply``, :mod:`warp_sphdem.solvers.supply`) puts retired water back along its walls.
+Every solver derives from :class:`warp_sphdem.solvers.base.Solver` (time-step limits, ``step(dt)`` with
+device work only, ``check``, ``stats``, checkpoint arrays) and is built from the model, the state and the
+controls alone. One outer step of ``dt`` seconds: the water solver, if any, advances by ``dt``; the soil
+solver by ``substeps`` DEM steps of ``dt / substeps``; a coupling solver, when the scene couples the phases,
+owns both and orders them itself. Then the step counter advances on the device, each phase passes the
+boundary/guard kernel, and a groundwater supply (``water.supply``, :mod:`warp_sphdem.solvers.supply`) puts
+retired water back.
 """
 
 from __future__ import annotations
@@ -24,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from warp_sphdem.scene.builder import build_phase
 from warp_sphdem.scene.config import SceneError
 from warp_sphdem.kernels import guard as gk
 from warp_sphdem.scene.schema import WALL_NAMES
 from warp_sphdem.scene.schema import Scene
-from warp_sphdem.state import Particles, make_particles
+from warp_sphdem.model import build as build_model
+from warp_sphdem.state import Particles
 
 __all__ = ["Simulation", "Diverged", "GuardTrip"]
 
@@ -78,41 +73,32 @@ def default_device() -> str:
 
 
 class Simulation:
+    """A scene's :class:`~warp_sphdem.model.Model`, :class:`~warp_sphdem.state.State` and
+    :class:`~warp_sphdem.state.Control` on one device, the solvers its modules switch on, and the step."""
+
     def __init__(self, scene: Scene, device: str | None = None, *, log=print, presettle: bool = True):
         """``presettle=False`` leaves out the dry pre-settle (``soil.settle_time``): for a run that restores a
         checkpoint, whose state (the settled bed and the pore-water masses fitted to it) replaces it anyway."""
         self.scene = scene
         self._presettle = bool(presettle)
-        self.device = wp.get_device(device or default_device())
         self.log = log
-        m = scene.modules
-        g = scene.domain.gravity if m.gravity else [0.0, 0.0, 0.0]
-        self.gravity = wp.vec3(*[float(c) for c in g])
-
-        self.phases: dict[str, Particles] = {}
-        soil = build_phase(scene, "soil")
-        if len(soil["position"]) or m.dem:
-            self.phases["soil"] = make_particles("soil", soil, scene.soil.density, self.device)
-        if m.sph:
-            water = build_phase(scene, "water")
-            self.phases["water"] = make_particles("water", water, scene.water.density, self.device)
-        for p in self.phases.values():
-            p.add_field("retired_step", wp.int32, state=True, init=np.full(max(p.count, 1), -1, np.int32))
-
-        self.boundary = self._make_boundary()
+        self.model, self.state, self.control = build_model(scene, device or default_device())
+        self.device = self.model.device
+        self.phases: dict[str, Particles] = {k: Particles(self.model.phases[k], ps)
+                                             for k, ps in self.state.phases.items()}
         self.status = wp.zeros(gk.GUARD_STATUS_SIZE, dtype=wp.int32, device=self.device)
         self._reset_status()
+        self.time = 0.0
+        self.step_count = 0
         self.solvers = self._make_solvers()
         self.dt, self.substeps = self._choose_dt()
         self.speed_limit = self._speed_limit()
-        self.time = 0.0
-        self.step_count = 0
-        self.step_dev = wp.zeros(1, dtype=wp.int32, device=self.device)
         self.supply = None
         if self.water is not None and scene.water.supply.enabled:
             from warp_sphdem.solvers.supply import WaterSupply
 
-            self.supply = WaterSupply(self)
+            self.supply = WaterSupply(self.model, self.state, self.control, self.dt, self.solvers["water"],
+                                      self.solvers.get("coupling"))
         self.use_graph = self.device.is_cuda and scene.time.cuda_graph
         self._graphs = {}
         self.wall_time = 0.0
@@ -126,50 +112,48 @@ class Simulation:
     def water(self) -> Particles | None:
         return self.phases.get("water")
 
+    @property
+    def gravity(self):
+        return self.model.gravity
+
+    @property
+    def boundary(self):
+        return self.model.boundary
+
+    @property
+    def outlet_open(self) -> wp.array:
+        return self.control.outlet_open
+
+    @property
+    def step_dev(self) -> wp.array:
+        return self.state.step
+
     def particle_counts(self) -> dict:
         return {k: p.count for k, p in self.phases.items()}
 
-    def _make_boundary(self):
-        d = self.scene.domain
-        b = gk.Boundary()
-        b.lo = wp.vec3(*d.lo)
-        b.hi = wp.vec3(*d.hi)
-        mask = 0
-        for f, name in enumerate(WALL_NAMES):
-            if name not in d.walls:
-                mask |= 1 << f
-        b.open_faces = mask
-        b.outlet = 1 if d.outlet.shape == "rect" else 0
-        self.outlet_open = wp.array([1 if d.outlet.open_time <= 0.0 else 0], dtype=wp.int32, device=self.device)
-        b.outlet_open = self.outlet_open
-        c, s = d.outlet.center, d.outlet.size
-        b.outlet_lo = wp.vec2(c[0] - 0.5 * s[0], c[1] - 0.5 * s[1])
-        b.outlet_hi = wp.vec2(c[0] + 0.5 * s[0], c[1] + 0.5 * s[1])
-        b.margin = 2.0 * max(self.scene.soil.diameter, self.scene.water.spacing)
-        return b
-
     def _make_solvers(self) -> dict:
         m = self.scene.modules
+        model, state, control = self.model, self.state, self.control
         solvers = {}
         if self.soil is not None:
             if m.dem:
                 from warp_sphdem.solvers.dem import DemSolver
 
-                solvers["soil"] = DemSolver(self, self.soil)
+                solvers["soil"] = DemSolver(model, state, control)
                 if self.scene.soil.settle_time > 0.0 and self._presettle:
                     self._settle(solvers["soil"], self.scene.soil.settle_time)
             else:
                 from warp_sphdem.solvers.ballistic import BallisticSolver
 
-                solvers["soil"] = BallisticSolver(self, self.soil)
+                solvers["soil"] = BallisticSolver(model, state, control)
         if self.water is not None:
             from warp_sphdem.solvers.isph import IsphSolver
 
-            solvers["water"] = IsphSolver(self, self.water)
+            solvers["water"] = IsphSolver(model, state, control, log=self.log)
         if m.coupling:
             from warp_sphdem.solvers.coupling import CouplingSolver
 
-            solvers["coupling"] = CouplingSolver(self, solvers.get("soil"), solvers.get("water"))
+            solvers["coupling"] = CouplingSolver(model, state, control, solvers.get("soil"), solvers.get("water"))
         return solvers
 
     def _settle(self, dem, duration: float):
@@ -177,8 +161,9 @@ class Simulation:
         step, then every grain brought to rest (velocity and spin zeroed; contact springs and bridges kept,
         so the bed stays in the equilibrium it reached). Runs before the water solver and the coupling are
         built, so the pore water is laid into the settled bed at rest density
-        (:meth:`warp_sphdem.solvers.coupling.CouplingSolver._initial_pore_water`) instead of being squeezed out by
-        the compaction of the fill in the first steps of the coupled run. Not part of the simulated time."""
+        (:meth:`warp_sphdem.solvers.coupling.CouplingSolver._initial_pore_water`) instead of being squeezed
+        out by the compaction of the fill in the first steps of the coupled run. Not part of the simulated
+        time."""
         p = dem.p
         if p.count == 0:
             return
@@ -189,7 +174,7 @@ class Simulation:
         t0 = _time.perf_counter()
         for _ in range(n):
             dem.step(duration / n)
-        dem.check()
+        dem.check(0)
         v = p.v.numpy()[: p.count]
         if not np.all(np.isfinite(v)) or not np.all(np.isfinite(p.x.numpy()[: p.count])):
             raise Diverged(f"soil.settle_time: the dry pre-settle of {duration:g} s diverged (non-finite state); "
@@ -320,8 +305,7 @@ class Simulation:
         """Read the guard flags (one host synchronisation); the phase is decoded from the particle index,
         which the guard numbers across the phases."""
         for solver in self.solvers.values():
-            if hasattr(solver, "check"):
-                solver.check()  # e.g. DEM contact-slot overflow: raises a SceneError naming the key
+            solver.check(self.step_count)  # e.g. DEM contact-slot overflow: raises a SceneError naming the key
         s = self.status.numpy()
         if s[0] == gk.GUARD_OK:
             return None
@@ -371,7 +355,7 @@ class Simulation:
     def device_bytes(self) -> int:
         total = sum(p.bytes() for p in self.phases.values())
         for s in self.solvers.values():
-            total += int(getattr(s, "device_bytes", lambda: 0)())
+            total += int(s.device_bytes())
         if self.supply is not None:
             total += self.supply.device_bytes()
         return total
@@ -379,7 +363,7 @@ class Simulation:
     def stats(self) -> dict:
         out = {}
         for name, s in self.solvers.items():
-            st = s.stats() if hasattr(s, "stats") else {}
+            st = s.stats()
             if st:
                 out[name] = st
         return out
@@ -418,7 +402,7 @@ class Simulation:
             for k, a in p.state_arrays().items():
                 out[f"{phase}/{k}"] = a
         for name, s in self.solvers.items():
-            for k, a in (s.state_arrays() if hasattr(s, "state_arrays") else {}).items():
+            for k, a in s.state_arrays().items():
                 out[f"solver/{name}/{k}"] = a
         return out
 
@@ -440,7 +424,6 @@ class Simulation:
         self._graphs = {}
         self.time = float(time)
         for s in self.solvers.values():
-            if hasattr(s, "after_load"):
-                s.after_load()
+            s.after_load(self.step_count)
         if self.supply is not None:
-            self.supply.after_load()
+            self.supply.after_load(self.step_count)

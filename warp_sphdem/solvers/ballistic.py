@@ -5,34 +5,23 @@ from __future__ import annotations
 import warp as wp
 
 from warp_sphdem.kernels.solvers.ballistic import ballistic_step
+from warp_sphdem.solvers.base import Solver
+from warp_sphdem.state import Particles
 
 __all__ = ["BallisticSolver"]
 
 
-class BallisticSolver:
-    def __init__(self, sim, particles):
-        self.sim = sim
-        self.p = particles
-
-    def dt_limit(self) -> float:
-        return float("inf")
+class BallisticSolver(Solver):
+    def __init__(self, model, state, control):
+        self.p = Particles(model.soil, state.soil)
+        self.gravity = model.gravity
+        self.output_interval = float(model.scene.time.output_interval)
 
     def dt_suggested(self) -> float:
-        return self.sim.scene.time.output_interval
-
-    def limit_reason(self) -> str:
-        return "no stability limit"
+        return self.output_interval
 
     def step(self, dt: float):
         p = self.p
         if p.count:
-            wp.launch(ballistic_step, dim=p.count, inputs=[p.x, p.v, p.active, p.fixed, self.sim.gravity, float(dt)],
+            wp.launch(ballistic_step, dim=p.count, inputs=[p.x, p.v, p.active, p.fixed, self.gravity, float(dt)],
                       device=p.device)
-
-    def substeps(self, dt: float, n: int):
-        """``n`` steps of ``dt / n`` s (the soil-solver interface of DemSolver.substeps)."""
-        for _ in range(n):
-            self.step(dt / n)
-
-    def stats(self) -> dict:
-        return {}

@@ -43,6 +43,7 @@ import warp as wp
 
 from warp_sphdem.neighbors import NeighborGrid
 from warp_sphdem.kernels.solvers import coupling as ck
+from warp_sphdem.solvers.base import Solver
 
 __all__ = ["CouplingSolver", "SATURATION_SHEPARD_RANGE"]
 
@@ -51,18 +52,18 @@ __all__ = ["CouplingSolver", "SATURATION_SHEPARD_RANGE"]
 SATURATION_SHEPARD_RANGE = (0.25, 0.75)
 
 
-class CouplingSolver:
-    """Owns the order of the coupled step; see the module docstring. ``CouplingSolver(sim, soil, water)``."""
+class CouplingSolver(Solver):
+    """Owns the order of the coupled step; see the module docstring. ``CouplingSolver(model, state, control, soil, water)``."""
 
-    def __init__(self, sim, soil_solver, water_solver):
+    def __init__(self, model, state, control, soil_solver, water_solver):
         from warp_sphdem.scene.config import SceneError
 
-        if soil_solver is None or water_solver is None or not hasattr(soil_solver, "external_force"):
-            raise SceneError(f"{sim.scene.scene.name}: modules.coupling: needs DEM soil and SPH water particles")
-        self.sim = sim
+        if soil_solver is None or water_solver is None or "dem" not in model.parts:
+            raise SceneError(f"{model.scene.scene.name}: modules.coupling: needs DEM soil and SPH water particles")
+        self.scene = sc = model.scene
+        self.boundary = model.boundary
         self.soil = soil_solver
         self.water = water_solver
-        sc = sim.scene
         self.ps, self.pw = ps, pw = soil_solver.p, water_solver.p
         self.device = dev = ps.device
         self.h = float(water_solver.h)
@@ -76,13 +77,13 @@ class CouplingSolver:
         self.water_grid = NeighborGrid(lo, hi, self.support, max(pw.count, 1), device=dev)
 
         ns, nw = max(ps.count, 1), max(pw.count, 1)
-        self.solid_velocity = pw.add_field("solid_velocity", wp.vec3)
-        self.force_on_fluid = pw.add_field("force_on_fluid", wp.vec3)
-        self.drag = ps.add_field("drag", wp.vec3)
-        self.buoyancy = ps.add_field("buoyancy", wp.vec3)
-        self.shepard = ps.add_field("water_shepard", float)
-        self.eps_s = ps.add_field("fluid_porosity", float, init=np.ones(ns, np.float32))
-        self.u_s = ps.add_field("fluid_velocity", wp.vec3)
+        self.solid_velocity = pw.fields["solid_velocity"]
+        self.force_on_fluid = pw.fields["force_on_fluid"]
+        self.drag = ps.fields["drag"]
+        self.buoyancy = ps.fields["buoyancy"]
+        self.shepard = ps.fields["water_shepard"]
+        self.eps_s = ps.fields["fluid_porosity"]
+        self.u_s = ps.fields["fluid_velocity"]
 
         prm = ck.DragParams()
         prm.rho_f = float(sc.water.density)
@@ -118,7 +119,7 @@ class CouplingSolver:
         (``state_arrays``), since the bed they were fitted to (after any pre-settle) has moved since."""
         from warp_sphdem.scene.builder import water_region_porosity
 
-        sc = self.sim.scene
+        sc = self.scene
         nom = water_region_porosity(sc)
         n = len(nom)  # the regions' particles; any after them are the supply's reserve (inactive, not fitted)
         if n > self.pw.count or not np.any(nom < 1.0):
@@ -147,7 +148,7 @@ class CouplingSolver:
 
     # ---- time step ------------------------------------------------------------------------------------
     def _rates(self):
-        sc = self.sim.scene
+        sc = self.scene
         e = self.eps_min
         a_s = sc.coupling.ergun_alpha * sc.water.kinematic_viscosity * (1.0 - e) / (e ** 3 * self.d_min ** 2)
         k = (1.0 - e) * a_s * e  # linear Ergun K (1/s) at eps_min, cf. kernels.closures
@@ -179,7 +180,7 @@ class CouplingSolver:
     def launch_porosity(self):
         ps, pw = self.ps, self.pw
         wp.launch(ck.porosity_at_fluid, dim=pw.count,
-                  inputs=[self.soil_grid.view, self.sim.boundary, ps.x, ps.v, ps.radius, pw.x, pw.active, self.h,
+                  inputs=[self.soil_grid.view, self.boundary, ps.x, ps.v, ps.radius, pw.x, pw.active, self.h,
                           self.eps_min, pw.fields["porosity"], self.solid_velocity], device=self.device)
 
     def launch_interaction(self):
@@ -213,7 +214,7 @@ class CouplingSolver:
         self.water.step(dt)
         self.soil.substeps(dt, substeps)
 
-    def after_load(self):
+    def after_load(self, step: int):
         self.update_porosity()
 
     # ---- reporting --------------------------------------------------------------------------------------

@@ -53,6 +53,8 @@ from warp_sphdem.kernels.solvers.dem import contact as dc
 from warp_sphdem.kernels.solvers.dem import integrate as di
 from warp_sphdem.kernels.solvers.dem import neighbors as dn
 from warp_sphdem.kernels import neighbors as nk
+from warp_sphdem.solvers.base import Solver
+from warp_sphdem.state import Particles
 
 # contact kernel variant: None picks the table-only bridge force where the scene's bridges all lie inside
 # the bridge table (warp_sphdem.solvers.cohesion.table_covers), True / False force it (benchmarks); fast_math for
@@ -80,15 +82,16 @@ def _ln_e(e: float, key: str) -> float:
     return math.log(e)
 
 
-class DemSolver:
+class DemSolver(Solver):
     """Spring-dashpot DEM with tangential history, rotation, rolling friction and walls for one phase."""
 
     rotation = True  # False freezes rotation (a sliding block instead of a sphere); validation only
 
-    def __init__(self, sim, particles):
-        self.sim = sim
-        self.p = p = particles
-        sc = sim.scene
+    def __init__(self, model, state, control):
+        self.p = p = Particles(model.soil, state.soil)
+        self.scene = sc = model.scene
+        self.gravity = model.gravity
+        self.boundary = model.boundary
         soil, dom, mods = sc.soil, sc.domain, sc.modules
         dev = p.device
         self.device = dev
@@ -96,7 +99,7 @@ class DemSolver:
         C = int(soil.contact_capacity)
         self.capacity = C
 
-        self.omega = p.add_field("omega", wp.vec3, state=True)
+        self.omega = p.fields["omega"]
         e_wall = dom.wall_restitution if dom.wall_restitution >= 0.0 else soil.restitution
         if 0.0 <= dom.wall_restitution < 0.01:
             raise SceneError(f"{sc.scene.name}: domain.wall_restitution: {dom.wall_restitution:g} is out of range; "
@@ -112,7 +115,7 @@ class DemSolver:
         # kernels.cohesion.bridge_volume_from_water at n = 1)
         vol_max = 0.0
         if mods.cohesion:
-            vol_max = soil.water_content * (soil.density / sim.scene.water.density) * (4.0 / 3.0) * math.pi * self.r_max ** 3
+            vol_max = soil.water_content * (soil.density / sc.water.density) * (4.0 / 3.0) * math.pi * self.r_max ** 3
         self.bridge_volume_max = float(vol_max)
         out = wp.zeros(1, dtype=float, device=dev)
         wp.launch(dc.max_rupture_distance, dim=1, inputs=[float(vol_max), float(soil.contact_angle), out], device=dev)
@@ -130,7 +133,7 @@ class DemSolver:
         cp.cohesion = 1 if mods.cohesion else 0
         cp.kappa = float(soil.kappa_effective)
         cp.water_content = float(soil.water_content)
-        cp.density_ratio = float(soil.density / sim.scene.water.density)
+        cp.density_ratio = float(soil.density / sc.water.density)
         cp.contact_angle = float(soil.contact_angle)
         cp.surface_tension = float(soil.surface_tension)
         cp.saturated_factor = float(soil.saturated_cohesion_factor)
@@ -187,7 +190,7 @@ class DemSolver:
         self.torque = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.roll = wp.zeros(n, dtype=float, device=dev)
         # fluid forces set by the coupling (zero in dry scenes), N
-        self.external_force = p.add_field("external_force", wp.vec3)
+        self.external_force = p.fields["external_force"]
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
         self.time = wp.zeros(1, dtype=wp.float64, device=dev)
 
@@ -198,12 +201,12 @@ class DemSolver:
     # ---- time step ------------------------------------------------------------------------------------
     def contact_time(self) -> float:
         """t_c = pi sqrt(m_eff / k) in s for the lightest pair and the stiffer spring."""
-        soil = self.sim.scene.soil
+        soil = self.scene.soil
         k = soil.stiffness * max(1.0, soil.tangential_stiffness_ratio)
         return math.pi * math.sqrt(0.5 * self.m_min / k)
 
     def dt_suggested(self) -> float:
-        return self.contact_time() / self.sim.scene.time.dem_steps_per_contact
+        return self.contact_time() / self.scene.time.dem_steps_per_contact
 
     def dt_limit(self) -> float:
         return self.contact_time() / 5.0
@@ -232,7 +235,7 @@ class DemSolver:
                       device=self.device)
         wp.capture_if(self.rebuild_flag, on_true=self._build_list)
         wp.launch(self.contact_kernel, dim=p.count,
-                  inputs=[self.sim.boundary, self.params, self.bridge_table, self.order, self.count[0], self.entry[0], self.xi_h[0],
+                  inputs=[self.boundary, self.params, self.bridge_table, self.order, self.count[0], self.entry[0], self.xi_h[0],
                           self.bvol[0], self.bforce[0], self.stride, self.wall_mask, self.wall_xi,
                           p.x, p.v, self.omega, p.radius, p.mass, p.active, p.fixed, p.saturation,
                           self.cyl_a, self.cyl_b, self.n_cyl, self.time, float(dt),
@@ -240,7 +243,7 @@ class DemSolver:
                   device=self.device, block_dim=self.block_dim)
         wp.launch(di.integrate, dim=p.count,
                   inputs=[p.x, p.v, self.omega, p.radius, p.mass, p.active, p.fixed, self.force, self.torque,
-                          self.roll, self.external_force, self.sim.gravity, 1 if self.rotation else 0, float(dt),
+                          self.roll, self.external_force, self.gravity, 1 if self.rotation else 0, float(dt),
                           self.time, self.x_build, half_skin2, self.rebuild_flag],
                   device=self.device, block_dim=self.block_dim)
         self.cur = nw
@@ -277,15 +280,15 @@ class DemSolver:
         self.rebuild_flag.zero_()
 
     # ---- host side --------------------------------------------------------------------------------------
-    def check(self):
+    def check(self, step: int):
         """Raise :class:`ContactOverflow` if a list build found more candidates than entries (host sync)."""
         ov = self.overflow.numpy()
         if ov[0]:
             C = self.capacity
             raise ContactOverflow(
-                f"{self.sim.scene.scene.name}: soil.contact_capacity: {C} neighbour-list entries overflowed "
+                f"{self.scene.scene.name}: soil.contact_capacity: {C} neighbour-list entries overflowed "
                 f"(a particle had {int(ov[1])} candidate partners within r_i + r_j + skin, or bridges, by step "
-                f"{self.sim.step_count}); allowed: 4 .. 64, set at least {int(ov[1])}")
+                f"{step}); allowed: 4 .. 64, set at least {int(ov[1])}")
 
     def slots(self):
         """Host view of the history in the old per-particle slot form (tests, energy, statistics): arrays
@@ -382,7 +385,7 @@ class DemSolver:
                 "wall_mask": self.wall_mask, "wall_xi": self.wall_xi,
                 "bridge_count": self.nbridge[self.cur], "time": self.time}
 
-    def after_load(self):
+    def after_load(self, step: int):
         self.overflow.zero_()
         for a in self.bvol:  # the cache belonged to the entries before the load
             a.zero_()
@@ -406,8 +409,8 @@ class DemSolver:
         w = self.omega.numpy()[:n].astype(np.float64)
         r = p.radius.numpy()[:n].astype(np.float64)
         m = p.mass.numpy()[:n].astype(np.float64)
-        g = np.array([self.sim.gravity[0], self.sim.gravity[1], self.sim.gravity[2]], np.float64)
-        soil = self.sim.scene.soil
+        g = np.array([self.gravity[0], self.gravity[1], self.gravity[2]], np.float64)
+        soil = self.scene.soil
         k, kt = soil.stiffness, soil.stiffness * soil.tangential_stiffness_ratio
         ke = 0.5 * (m * (v ** 2).sum(1))[live].sum()
         kr = 0.5 * (0.4 * m * r * r * (w ** 2).sum(1))[live].sum()
@@ -419,7 +422,7 @@ class DemSolver:
             ov = r[idx] + r[a] - d
             ov[idx == a] = 0.0
             el += 0.25 * k * (np.maximum(ov, 0.0) ** 2).sum()  # half of each pair per side
-        b = self.sim.boundary
+        b = self.boundary
         lo, hi = np.array([b.lo[0], b.lo[1], b.lo[2]]), np.array([b.hi[0], b.hi[1], b.hi[2]])
         for f in range(6):
             if (b.open_faces >> f) & 1:

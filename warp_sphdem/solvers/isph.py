@@ -109,6 +109,8 @@ from warp_sphdem.kernels.solvers.isph import corrector as corr
 from warp_sphdem.kernels.solvers.isph import predictor as pred
 from warp_sphdem.kernels.solvers.isph.kernel import SphParams
 from warp_sphdem.scene.schema import WALL_NAMES
+from warp_sphdem.solvers.base import Solver
+from warp_sphdem.state import Particles
 
 __all__ = ["IsphSolver", "wall_particles", "lattice_kernel_sum", "KERNEL_RADIUS_FACTOR", "DT_LIMIT_FACTOR"]
 
@@ -207,14 +209,17 @@ def wall_particles(domain, d: float, layers: int = WALL_LAYERS, *, outlet_cover:
     return pts.astype(np.float32), normal.astype(np.float32)
 
 
-class IsphSolver:
-    """Water phase solver; see the module docstring. ``IsphSolver(sim, particles)``."""
+class IsphSolver(Solver):
+    """Water phase solver; see the module docstring. ``IsphSolver(model, state, control)``."""
 
-    def __init__(self, sim, particles, *, ppe_mode: str | None = None, cg_impl: str | None = None,
-                 preconditioner: str | None = None):
-        self.sim = sim
-        self.p = p = particles
-        sc = sim.scene
+    def __init__(self, model, state, control, *, ppe_mode: str | None = None, cg_impl: str | None = None,
+                 preconditioner: str | None = None, log=print):
+        self.log = log
+        self.p = p = Particles(model.water, state.water)
+        self.scene = sc = model.scene
+        self.boundary = model.boundary
+        self.outlet_open = control.outlet_open
+        self.gravity = model.gravity
         w = sc.water
         self.device = p.device
         self.d = d = float(w.spacing)
@@ -222,14 +227,6 @@ class IsphSolver:
         self.radius = KERNEL_RADIUS_FACTOR * d
         self.n = n = p.count
         self.ppe_mode = ppe_mode or PPE_MODE
-
-        # fields others read or fill (output, coupling)
-        p.add_field("porosity", float, init=np.ones(max(n, 1), np.float32))
-        p.add_field("resistance", wp.vec3)
-        p.add_field("pressure", float, state=True)
-        p.add_field("density", float, init=np.full(max(n, 1), w.density, np.float32))
-        p.add_field("free_surface", wp.int32)
-        p.add_field("nu_t", float)
 
         xw, nw = wall_particles(sc.domain, d)
         self.cover = (0, 0)  # [start, end) in x_all of the outlet cover, switched off when the outlet opens
@@ -271,7 +268,7 @@ class IsphSolver:
         prm.relaxation = float(w.relaxation)
         prm.gradient_correction = 1 if w.gradient_correction else 0
         prm.correction_det_min = CORRECTION_DET_MIN
-        prm.gravity = sim.gravity
+        prm.gravity = model.gravity
         self.prm = prm
         # the corrector's no-penetration safeguard (kernels.sph_corrector.keep_inside), m
         self.wall_gap = 0.1 * float(w.spacing)
@@ -381,15 +378,15 @@ class IsphSolver:
         return float(z.max() - z.min()) + self.d if len(z) else self.d
 
     def velocity_scale(self) -> float:
-        t = self.sim.scene.time
+        t = self.scene.time
         if t.max_velocity > 0:
             return float(t.max_velocity)
-        g = float(np.linalg.norm(np.asarray(self.sim.gravity, dtype=np.float64)))
+        g = float(np.linalg.norm(np.asarray(self.gravity, dtype=np.float64)))
         return max(math.sqrt(2.0 * g * self.h_water), 1e-6)
 
     def _limits(self):
-        t = self.sim.scene.time
-        nu = self.sim.scene.water.kinematic_viscosity
+        t = self.scene.time
+        nu = self.scene.water.kinematic_viscosity
         cfl = t.cfl * self.d / self.velocity_scale()
         visc = t.viscous_number * self.d ** 2 / nu if nu > 0 else float("inf")
         return cfl, visc
@@ -418,7 +415,7 @@ class IsphSolver:
                   device=self.device)
         c0, c1 = self.cover
         if c1 > c0:
-            wp.launch(guard.outlet_cover, dim=c1 - c0, inputs=[self.sim.outlet_open, c0, self.active_all],
+            wp.launch(guard.outlet_cover, dim=c1 - c0, inputs=[self.outlet_open, c0, self.active_all],
                       device=self.device)
         self.grid.build(self.x_all, self.active_all, self.total)
         g = self.grid.view
@@ -501,7 +498,7 @@ class IsphSolver:
         p, f, g = self.p, self.p.fields, self.grid.view
         self._launch(corr.correct_and_move, [g, self.nl, self.prm, self.x_all, self.wall_normal, p.active, p.mass,
                                              f["porosity"], f["density"], f["pressure"], f["free_surface"], self.v_star,
-                                             self.wall_mode, self.wall_p, float(dt), self.sim.boundary,
+                                             self.wall_mode, self.wall_p, float(dt), self.boundary,
                                              self.wall_gap, p.v, p.x])
 
     def _matvec(self, x, y, z, alpha, beta):
@@ -535,7 +532,7 @@ class IsphSolver:
                         self._step_body(dt)
                     self._graph, self._graph_dt = cap.graph, dt
                 except Exception as e:  # e.g. a driver without conditional graph nodes
-                    self.sim.log(f"warning: ISPH step not graph-captured ({e}); running eagerly")
+                    self.log(f"warning: ISPH step not graph-captured ({e}); running eagerly")
                     self.use_graph = False
                     self._graph = None
                     self._step_body(dt)
@@ -563,7 +560,7 @@ class IsphSolver:
         return K, b
 
     # ---- reporting --------------------------------------------------------------------------------------
-    def check(self):
+    def check(self, step: int):
         """Raise :class:`~warp_sphdem.solvers.dem.ContactOverflow` if a neighbour-list build found more particles
         within the kernel radius than ``water.neighbor_capacity`` entries (host sync; the simulation calls it
         with the guard's check)."""
@@ -572,9 +569,9 @@ class IsphSolver:
         ov = self.nl_overflow.numpy()
         if ov[0]:
             raise ContactOverflow(
-                f"{self.sim.scene.scene.name}: water.neighbor_capacity: {self.nl_capacity} neighbour-list "
+                f"{self.scene.scene.name}: water.neighbor_capacity: {self.nl_capacity} neighbour-list "
                 f"entries overflowed (a water particle had {int(ov[1])} particles within the kernel radius, "
-                f"by step {self.sim.step_count}); allowed: 16 .. 512, set at least {int(ov[1])}")
+                f"by step {step}); allowed: 16 .. 512, set at least {int(ov[1])}")
 
     def stats(self) -> dict:
         si = self.stats_i.numpy()

@@ -44,6 +44,7 @@ from warp_sphdem.scene.builder import reserve_count
 
 from warp_sphdem.scene.builder import water_region_porosity
 from warp_sphdem.kernels.solvers import supply as sk
+from warp_sphdem.state import Particles
 
 __all__ = ["WaterSupply", "SITE_FREE_RADIUS", "SITE_FILL_MAX"]
 
@@ -107,20 +108,22 @@ def lattice_spacing(scene) -> float:
 
 
 class WaterSupply:
-    """``WaterSupply(sim)``: sites and device buffers; :meth:`step` launches the fixed sequence."""
+    """``WaterSupply(model, state, control, dt, water_solver, coupling)``: sites and device buffers; :meth:`step` launches the fixed sequence."""
 
-    def __init__(self, sim):
-        sc = sim.scene
+    def __init__(self, model, state, control, dt: float, water_solver, coupling=None):
+        sc = model.scene
         su = sc.water.supply
-        self.sim = sim
-        self.water = water = sim.solvers["water"]
-        pw = sim.water
+        self.water = water = water_solver
+        self.pw = pw = Particles(model.water, state.water)
+        self.ps = Particles(model.soil, state.soil) if model.soil is not None else None
+        self.step_dev = state.step
+        self.outlet_open = control.outlet_open
+        self.boundary = model.boundary
         self.device = dev = pw.device
         n = pw.count
         self.n_reserve = nr = reserve_count(sc)
         nb = n - nr  # the regions' particles; the reserve follows them
         self.nb = nb
-        coupling = sim.solvers.get("coupling")
         self.coupling = coupling
         if su.region == "box":
             # clear-water spacing d: the cavity refills to the rest density rho_f; in the soil the density
@@ -138,9 +141,9 @@ class WaterSupply:
             # the reserve carries the typical mass of the pore water it joins (the fitted masses' median)
             mass[nb:n] = np.float32(np.median(m)) if nb else mass[nb:n]
             pw.mass.assign(mass)
-        self.count = pw.add_field("supply_count", wp.int32, state=True)
+        self.count = pw.fields["supply_count"]
         prm = sk.SupplyParams()
-        prm.dt = float(sim.dt)
+        prm.dt = float(dt)
         prm.start, prm.period, prm.duration = float(su.start), float(su.period), float(su.duration)
         prm.r_free = SITE_FREE_RADIUS * self.spacing
         prm.fill_max = SITE_FILL_MAX
@@ -158,7 +161,7 @@ class WaterSupply:
         prm.eps_from_soil = 1 if (su.region == "box" and coupling is not None) else 0
         prm.eps_min = float(sc.coupling.porosity_min)
         self.prm = prm
-        self.after_load()
+        self.after_load(0)
         self.sites_dev = wp.array(self.sites if len(self.sites) else np.zeros((1, 3), np.float32), dtype=wp.vec3,
                                   device=dev)
         ns = max(len(self.sites), 1)
@@ -167,16 +170,16 @@ class WaterSupply:
         self.pool = wp.zeros(max(n, 1), dtype=wp.int32, device=dev)
         self.counters = wp.zeros(2, dtype=wp.int32, device=dev)
 
-    def after_load(self):
+    def after_load(self, step: int):
         """The placed particle's reference mass from the masses as they are now (fitted at set-up, or those of
         a checkpoint just restored, which were fitted to the bed of the run's own start); the outlet as the
         gate left it at the restored step."""
         if self.nb:
-            self.prm.m_ref = float(np.median(self.sim.water.mass.numpy()[: self.nb]))
+            self.prm.m_ref = float(np.median(self.pw.mass.numpy()[: self.nb]))
         prm = self.prm
-        t = self.sim.step_count * prm.dt
+        t = step * prm.dt
         if prm.close_outlet and t >= prm.open_time and self.on(t):
-            self.sim.outlet_open.assign(np.array([0], dtype=np.int32))
+            self.outlet_open.assign(np.array([0], dtype=np.int32))
 
     def on(self, t: float) -> bool:
         """Host copy of ``kernels/supply.py``'s ``supply_on``."""
@@ -188,25 +191,25 @@ class WaterSupply:
     def gate(self):
         """After the step counter advanced, before the retirement: the outlet shut while the supply is on."""
         if self.prm.close_outlet:
-            wp.launch(sk.supply_gate, dim=1, inputs=[self.prm, self.sim.step_dev, self.sim.outlet_open],
+            wp.launch(sk.supply_gate, dim=1, inputs=[self.prm, self.step_dev, self.outlet_open],
                       device=self.device)
 
     def step(self):
         """After the outlet retired particles: refill the dry sites (device work only)."""
         if not len(self.sites):
             return
-        sim, w, pw, dev = self.sim, self.water, self.sim.water, self.device
+        w, pw, dev = self.water, self.pw, self.device
         wp.launch(sk.supply_reset, dim=1, inputs=[self.counters], device=dev)
-        wp.launch(sk.supply_pool, dim=pw.count, inputs=[self.prm, sim.step_dev, pw.active, self.pool, self.counters],
+        wp.launch(sk.supply_pool, dim=pw.count, inputs=[self.prm, self.step_dev, pw.active, self.pool, self.counters],
                   device=dev)
         c = self.coupling
         if self.prm.eps_from_soil:
-            ps = sim.soil
+            ps = self.ps
             wp.launch(sk.site_porosity, dim=len(self.sites),
-                      inputs=[c.soil_grid.view, sim.boundary, ps.x, ps.v, ps.radius, self.prm, sim.step_dev,
+                      inputs=[c.soil_grid.view, self.boundary, ps.x, ps.v, ps.radius, self.prm, self.step_dev,
                               self.sites_dev, self.colour, self.counters, float(c.h), self.eps_site], device=dev)
         wp.launch(sk.supply_fill, dim=len(self.sites),
-                  inputs=[w.grid.view, self.prm, sim.step_dev, self.sites_dev, self.colour, self.eps_site, w.x_all, pw.active, pw.mass,
+                  inputs=[w.grid.view, self.prm, self.step_dev, self.sites_dev, self.colour, self.eps_site, w.x_all, pw.active, pw.mass,
                           pw.fields["density"], pw.fields["porosity"], self.pool, self.counters, pw.x, pw.v,
                           pw.fields["pressure"],
                           self.count], device=dev)

@@ -1,0 +1,49 @@
+"""What every solver offers the simulation (:class:`Solver`); a solver subclasses it and overrides what
+applies to it. Solvers are built as ``Solver(model, state, control, ...)`` and keep only the arrays they
+were given, never the simulation."""
+
+from __future__ import annotations
+
+__all__ = ["Solver"]
+
+
+class Solver:
+    def dt_limit(self) -> float:
+        """The largest stable time step, s (a request above it is refused or reduced)."""
+        return float("inf")
+
+    def dt_suggested(self) -> float:
+        """The step the solver picks when the scene gives none, s."""
+        return self.dt_limit()
+
+    def limit_reason(self) -> str:
+        """What bounds :meth:`dt_limit`, in words."""
+        return "no stability limit"
+
+    def step(self, dt: float) -> None:
+        """Advance by ``dt`` s with device work only (no host synchronisation, no allocation), so that a
+        sequence of steps can be captured in a CUDA graph."""
+
+    def substeps(self, dt: float, n: int) -> None:
+        """``n`` steps of ``dt / n`` s."""
+        for _ in range(n):
+            self.step(dt / n)
+
+    def check(self, step: int) -> None:
+        """Raise on a condition found on the device since the last check (e.g. a neighbour-list overflow,
+        naming the scene key); ``step`` is the current step number, for the message. Synchronises."""
+
+    def stats(self) -> dict:
+        """Host-side statistics for ``summary.json`` (may synchronise; called per frame)."""
+        return {}
+
+    def state_arrays(self) -> dict:
+        """Device arrays beyond the particles' that a checkpoint must hold to continue the run."""
+        return {}
+
+    def after_load(self, step: int) -> None:
+        """Re-derive what depends on the state after a checkpoint was restored at step ``step``."""
+
+    def device_bytes(self) -> int:
+        """Device memory the solver holds beyond the particles' arrays, bytes."""
+        return 0
