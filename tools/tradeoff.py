@@ -1,20 +1,32 @@
-"""Speed against accuracy: sweep resolution, time step, PPE tolerance / iteration cap and DEM sub-steps over
-the validation scenes and record, for each setting, the error against the published reference and the
-cost (wall time, particle-steps, device memory).
+"""Speed against accuracy where users make the trade: each knob of a case swept, every setting run with
+several fills, errors against a named reference, costs split, the Pareto front computed and one setting
+recommended by a written rule.
 
-    python tools/tradeoff.py [--device cpu] [--quick] [--out docs]
+    python tools/tradeoff.py                          # every case, CPU, ci resolution, 3 fills
+    python tools/tradeoff.py --cases dam-break --fills 3 --device cuda:0 --resolution seed
+    python tools/tradeoff.py --report-only            # redraw docs/tradeoff.md and .png from the JSON
 
-Writes ``docs/tradeoff.json``, ``docs/tradeoff.md`` (one table per study, recommended settings marked)
-and ``docs/tradeoff.png`` (error against wall time, one panel per study, Pareto front drawn), and
-rewrites the README's "Speed versus accuracy" section from the results.
+Writes ``<out>/tradeoff.json`` (every run), ``tradeoff.md`` (one table per case and knob) and
+``tradeoff.png`` (error against cost on log axes, one panel per case, the front marked). Results of
+earlier runs on other devices or resolutions in the JSON are kept; a run replaces its own entries.
 
-Errors (all against published data, never against another run of this code):
-- bounce: |e_measured - e_set| / e_set (the restitution law the contact model must reproduce);
-- repose-cylinder: |angle - 26.5 deg| / 26.5 deg (the paper's experiment, section 4.1);
-- dam-break: RMS of Z = x/a against Martin & Moyce (1952) (``front_rms_error``);
-- settling-sphere: |v_t - v_t,ref| / v_t,ref with the drag law solved analytically.
-Precision: every kernel is float32; a float64 build is not offered, so the float32/float64 axis is
-reported as not supported rather than measured.
+Method (what every figure means):
+- fills: each setting runs with ``scene.seed`` = 1 .. F (the random jitter of the packing). The
+  spread between the fills of the reference setting (max - min of each measured quantity) is the
+  noise floor of that quantity: an error below it is reported as "not resolved", never as a trend.
+- errors: each quantity names its reference truthfully. ``published``: Martin & Moyce (1952) for the
+  dam-break front (``front_rms_error``). ``finest``: the same quantity from the knob's finest setting
+  (the smallest step, tightest tolerance, stiffest contacts or finest resolution of the sweep), mean
+  over the fills. The error of a setting is the largest, over the case's quantities, of
+  |mean(setting) - mean(finest)| relative to the quantity's scale (its mean at the finest setting).
+- cost: steady-state wall seconds per simulated second, timed over the steps after the first frame
+  (the first frame's steps hold the kernel compilation and graph capture), with set-up
+  (scene, placement, pre-settle), compilation and metric evaluation reported apart.
+- a setting whose runs had unconverged PPE steps, a near-full neighbour list or a divergence is marked
+  and never recommended.
+- rule: the recommended setting is the cheapest whose error lies within the noise floor of the finest
+  setting (or, where the floor is zero, within 5 % of the quantity's scale); if none qualifies, the
+  finest. The Pareto front: settings no other setting beats on both cost and error.
 """
 
 from __future__ import annotations
@@ -22,232 +34,369 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
+REL_FLOOR = 0.05  # where the fills coincide (a lattice without jitter): the error accepted as "same answer"
 
-# study name -> (scene, resolution, metric extractor, list of (label, overrides), recommended label)
-STUDIES = {
-    "bounce-dt": ("bounce", "ci", "restitution",
-                  [(f"N={n}", [f"time.dem_steps_per_contact={n}"]) for n in (5, 10, 20, 40, 80)], "N=20"),
-    "dam-break-resolution": ("dam-break", None, "front",
-                             [("ci", []), ("coarse", [])], "coarse"),
-    "dam-break-cfl": ("dam-break", "ci", "front",
-                      [(f"CFL={c}", [f"time.cfl={c}"]) for c in (0.05, 0.1, 0.2, 0.4)], "CFL=0.2"),
-    "dam-break-ppe-tol": ("dam-break", "ci", "front",
-                          [(f"tol={t:g}", [f"water.ppe_tolerance={t}"]) for t in (1e-2, 1e-4, 1e-6, 1e-8)],
-                          "tol=1e-06"),
-    "dam-break-ppe-cap": ("dam-break", "ci", "front",
-                          [(f"cap={c}", [f"water.ppe_max_iterations={c}"]) for c in (5, 20, 100, 500)],
-                          "cap=500"),
-    "repose-dt": ("repose-cylinder", "ci", "repose",
-                  [(f"N={n}", [f"time.dem_steps_per_contact={n}"]) for n in (10, 20, 40)], "N=20"),
-    "settling-substeps": ("settling-sphere", "ci", "settling",
-                          [(f"sub={s}", [f"time.dem_substeps={s}"]) for s in (0, 24, 48, 96)], "sub=0"),
+# case -> (scene, end time at ci or None for the preset's, quantities, knobs)
+# quantity: (name, extractor key, reference kind); knob: (name, [(label, overrides)], index of the finest)
+CASES = {
+    "dam-break": dict(
+        scene="dam-break",
+        quantities=[("front_rms_vs_martin_moyce", "front_rms_error", "published"),
+                    ("front_at_T2", "front_T2", "finest"), ("front_at_T3", "front_T3", "finest")],
+        knobs={
+            "cfl": ([(f"cfl={c}", [f"time.cfl={c}"]) for c in (0.05, 0.1, 0.2, 0.4)], 0),
+            "ppe_tolerance": ([(f"tol={t:g}", [f"water.ppe_tolerance={t}"]) for t in (1e-8, 1e-6, 1e-4, 1e-2)], 0),
+            "ppe_max_iterations": ([(f"cap={c}", [f"water.ppe_max_iterations={c}"]) for c in (500, 50, 10)], 0),
+        }),
+    "dry-discharge": dict(
+        scene="ground-collapse-dry", end=0.8,
+        quantities=[("soil_out_0.5s", "soil_0.5", "finest"), ("soil_out_end", "soil_end", "finest")],
+        knobs={
+            "dem_steps_per_contact": ([(f"N={n}", [f"time.dem_steps_per_contact={n}"]) for n in (40, 20, 10, 5)], 0),
+            "stiffness": ([(f"k x{f:g}", [f"soil.stiffness*={f}"]) for f in (4.0, 1.0, 0.25)], 0),
+        }),
+    "wet-discharge": dict(
+        scene="ground-collapse-wet", end=0.8,
+        quantities=[("soil_out_0.5s", "soil_0.5", "finest"), ("soil_out_end", "soil_end", "finest")],
+        knobs={
+            "dem_steps_per_contact": ([(f"N={n}", [f"time.dem_steps_per_contact={n}"]) for n in (40, 20, 10, 5)], 0),
+        }),
+    "ground-collapse": dict(
+        scene="ground-collapse", end=0.5,
+        quantities=[("soil_out_end", "soil_end", "finest"), ("water_out_end", "water_end", "finest"),
+                    ("cavity_width", "cavity_width_max", "finest"), ("roof_height", "roof_end", "finest"),
+                    ("surface_settlement", "settlement_end", "finest")],
+        knobs={
+            "dem_steps_per_contact": ([(f"N={n}", [f"time.dem_steps_per_contact={n}"]) for n in (40, 20, 10)], 0),
+            "cfl": ([(f"cfl={c}", [f"time.cfl={c}"]) for c in (0.1, 0.2, 0.4)], 0),
+            "ppe_tolerance": ([(f"tol={t:g}", [f"water.ppe_tolerance={t}"]) for t in (1e-6, 1e-4, 1e-2)], 0),
+        }),
 }
-QUICK = {"bounce-dt", "dam-break-cfl", "dam-break-ppe-tol", "settling-substeps"}
 
 
-def error_of(kind: str, metrics: dict):
-    if kind == "restitution":
-        return abs(metrics["restitution_measured"] - metrics["restitution_set"]) / metrics["restitution_set"]
-    if kind == "front":
-        return metrics.get("front_rms_error")
-    if kind == "repose":
-        return abs(metrics["angle_of_repose_deg"] - 26.5) / 26.5
-    if kind == "settling":
-        return abs(metrics["terminal_velocity"] - metrics["terminal_velocity_reference"]) / \
-            metrics["terminal_velocity_reference"]
-    raise KeyError(kind)
+def _at(curve, t):
+    c = np.asarray(curve, dtype=np.float64).reshape(-1, 2)
+    return float(np.interp(t, c[:, 0], c[:, 1])) if len(c) else float("nan")
 
 
-def run_case(scene, resolution, overrides, device):
-    from warp_sphdem.runner import RunOptions, run
-
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        res = run(RunOptions(scene=scene, device=device, out=str(Path(tmp) / "run"), resolution=resolution or "auto",
-                             overrides=tuple(overrides), quiet=True))
-        wall = time.perf_counter() - t0
-    s = res.summary
-    return s, wall
-
-
-def pareto(points):
-    """Indices of the points not dominated in (wall, error), both minimised."""
-    keep = []
-    for i, (w, e) in enumerate(points):
-        if e is None:
-            continue
-        if not any((w2 <= w and e2 <= e and (w2, e2) != (w, e)) for j, (w2, e2) in enumerate(points)
-                   if e2 is not None and j != i):
-            keep.append(i)
-    return keep
+def quantities(case: str, metrics: dict, t_end: float) -> dict:
+    """The measured quantities of one run (SI units: m, kg; the dam-break front in column widths)."""
+    q = {}
+    if case == "dam-break":
+        q["front_rms_error"] = metrics.get("front_rms_error")
+        a = metrics.get("column_width_m", 1.0)
+        g = 9.81
+        front = metrics.get("front", [])
+        # T = t sqrt(2 g / a): the front at T = 2 and 3, in column widths
+        for T in (2, 3):
+            q[f"front_T{T}"] = _at(front, T / math.sqrt(2 * g / a)) if front else float("nan")
+        return q
+    ds = metrics.get("discharged_soil_kg") or metrics.get("discharge", [])
+    q["soil_0.5"] = _at(ds, 0.5)
+    q["soil_end"] = _at(ds, t_end)
+    q["water_end"] = _at(metrics.get("discharged_water_kg", []), t_end)
+    q["cavity_width_max"] = metrics.get("cavity_width_max_m")
+    q["roof_end"] = _at(metrics.get("cavity_roof_m", []), t_end)
+    q["settlement_end"] = metrics.get("surface_settlement_final_m")
+    return q
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--quick", action="store_true", help="only the fast studies (CI-sized)")
-    ap.add_argument("--studies", default=None, help="comma-separated subset")
-    ap.add_argument("--out", default=str(ROOT / "docs"))
-    ap.add_argument("--report-only", action="store_true", help="rewrite md, png and README from tradeoff.json")
-    args = ap.parse_args(argv)
-    if args.report_only:
-        out = Path(args.out)
-        results = json.loads((out / "tradeoff.json").read_text())
-        md = markdown(results)
-        (out / "tradeoff.md").write_text(md)
-        plot(results, out / "tradeoff.png")
-        update_readme(md)
-        return 0
+def _expand(overrides, scene):
+    """``key*=f`` scales the scene's value of ``key`` (the stiffness knob: relative to the scene's k_n)."""
+    out = []
+    for o in overrides:
+        if "*=" in o:
+            key, f = o.split("*=")
+            obj = scene
+            for part in key.split("."):
+                obj = getattr(obj, part)
+            o = f"{key}={float(obj) * float(f):.6g}"
+        out.append(o)
+    return out
+
+
+def max_overlap(x: np.ndarray, r: np.ndarray) -> float:
+    """Largest overlap of two grains relative to their mean diameter (brute force in chunks; ci sizes)."""
+    best = 0.0
+    for i in range(0, len(x), 256):
+        d = np.linalg.norm(x[i:i + 256, None, :] - x[None, :, :], axis=2)
+        ov = (r[i:i + 256, None] + r[None, :]) - d
+        idx = np.arange(i, min(i + 256, len(x)))
+        ov[np.arange(len(idx)), idx] = -np.inf
+        j = np.unravel_index(np.argmax(ov), ov.shape)
+        if ov[j] > 0:
+            best = max(best, float(ov[j] / (r[idx[j[0]]] + r[j[1]])))
+    return best
+
+
+def run_one(case: str, overrides: list, fill: int, device: str, resolution: str, end: float | None) -> dict:
+    """One run in this process: set-up, first frame (compilation, capture), steady steps, metrics."""
     import warp as wp
 
-    wp.config.quiet = True
-    from warp_sphdem.scene.loading import builtin_scene_names
+    from warp_sphdem.metrics.registry import make_metrics
+    from warp_sphdem.scene.loading import load_scene
+    from warp_sphdem.simulation import Diverged, Simulation
 
-    names = builtin_scene_names()
-    chosen = args.studies.split(",") if args.studies else [s for s in STUDIES if not args.quick or s in QUICK]
-    results = {"device": args.device, "warp_version": wp.__version__, "precision": {
-        "float32": "all kernels", "float64": "not supported (kernels are float32 only)"}, "studies": {}}
-    for study in chosen:
-        scene, resolution, kind, cases, recommended = STUDIES[study]
-        if scene not in names:
-            print(f"skip {study}: scene {scene} not built in")
-            continue
-        rows = []
-        for label, ov in cases:
-            res_name = label if study.endswith("resolution") else resolution
-            try:
-                s, wall = run_case(scene, res_name, ov, args.device)
-            except Exception as e:  # a setting that fails is a result too
-                rows.append(dict(label=label, overrides=ov, error=None, failed=str(e).splitlines()[0][:200]))
-                print(f"  {study} {label}: failed: {e}")
-                continue
-            particles = sum(s["particles"].values())
-            err = error_of(kind, s["metrics"]) if s.get("status") == "completed" else None
-            rows.append(dict(label=label, overrides=ov, resolution=res_name, error=err, wall_time_s=wall,
-                             sim_wall_time_s=s["wall_time"], particles=particles, steps=s["steps"],
-                             particle_steps=particles * s["steps"], device_bytes=s.get("device_bytes"),
-                             status=s.get("status"), recommended=label == recommended))
-            print(f"  {study} {label}: error {err}, wall {wall:.1f} s", flush=True)
-        front = pareto([(r.get("wall_time_s", math.inf), r.get("error")) for r in rows])
-        for i, r in enumerate(rows):
-            r["pareto"] = i in front
-        results["studies"][study] = dict(scene=scene, error_kind=kind, rows=rows)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    if args.studies and (out / "tradeoff.json").exists():
-        # a partial rerun updates its studies and keeps the others
-        old = json.loads((out / "tradeoff.json").read_text())
-        if old.get("device") == results["device"]:
-            results["studies"] = {**old.get("studies", {}), **results["studies"]}
-    (out / "tradeoff.json").write_text(json.dumps(results, indent=2) + "\n")
-    md = markdown(results)
-    (out / "tradeoff.md").write_text(md)
-    plot(results, out / "tradeoff.png")
-    update_readme(md)
-    print(f"wrote {out / 'tradeoff.json'}, tradeoff.md, tradeoff.png")
-    return 0
+    spec = CASES[case]
+    base = load_scene(spec["scene"], resolution=resolution).scene
+    ov = _expand(overrides, base) + [f"scene.seed={fill}"]
+    t_end = end if end is not None else base.time.end
+    loaded = load_scene(spec["scene"], resolution=resolution, overrides=ov, end_time=t_end)
+    t0 = time.perf_counter()
+    sim = Simulation(loaded.scene, device, log=lambda m: None)
+    metrics = make_metrics(sim)
+    needs = sorted({n for m in metrics for n in getattr(m, "needs", ())} | {"position"})
+    wp.synchronize_device(sim.device)
+    setup = time.perf_counter() - t0
+    per_frame = max(1, int(round(loaded.scene.time.output_interval / sim.dt)))
+    t_metrics = 0.0
 
+    def frame(s):
+        nonlocal t_metrics
+        tm = time.perf_counter()
+        f = s.frame_fields(needs)
+        for m in metrics:
+            m.frame(s, f)
+        t_metrics += time.perf_counter() - tm
 
-ERROR_NAMES = {"restitution": "relative error of e", "front": "RMS error of Z (Martin & Moyce)",
-               "repose": "relative error vs 26.5 deg", "settling": "relative error of v_t"}
-
-
-def markdown(results) -> str:
-    lines = [f"Measured on `{results['device']}` with Warp {results['warp_version']} by `python tools/tradeoff.py`. "
-             "Error is against published data; **bold** rows are the recommended setting, * marks the Pareto "
-             "front (no other setting is both faster and more accurate). float64: "
-             f"{results['precision']['float64']}.", ""]
-    lines += presets_table()
-    for study, st in results["studies"].items():
-        lines += [f"**{study}** (`{st['scene']}`, {ERROR_NAMES[st['error_kind']]})", "",
-                  "| setting | error | wall time [s] | particle-steps | device memory [MiB] |",
-                  "| --- | --- | --- | --- | --- |"]
-        for r in st["rows"]:
-            err = "failed" if r.get("failed") else ("-" if r["error"] is None else f"{r['error']:.3g}")
-            mem = r.get("device_bytes")
-            cells = [r["label"] + (" *" if r.get("pareto") else ""), err, f"{r.get('wall_time_s', float('nan')):.1f}",
-                     f"{r.get('particle_steps', 0):.3g}", f"{mem / 2**20:.2f}" if mem else "-"]
-            if r.get("recommended"):
-                cells = [f"**{c}**" for c in cells]
-            lines.append("| " + " | ".join(cells) + " |")
-        lines.append("")
-    return "\n".join(lines)
-
-
-PRESET_OF_RESOLUTION = {8: "dam-break `ci`", 16: "dam-break `coarse`", 20: "dam-break default / `seed`"}
-
-
-def presets_table() -> list:
-    """What the resolution presets cost and what error they give, from tools/dam_break_convergence.py's
-    docs/dam_break.json (three resolutions of the same validation case)."""
-    path = ROOT / "docs" / "dam_break.json"
-    if not path.exists():
-        return []
-    runs = json.loads(path.read_text()).get("resolutions", [])
-    lines = ["**resolution presets** (`dam-break` against Martin & Moyce, from `docs/dam_break.json`, "
-             "`python tools/dam_break_convergence.py`)", "",
-             "| resolution | preset | particles | front RMS | front max | volume drift | CG iterations | wall time [s] |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for r in runs:
-        a = int(r["a_over_d"])
-        lines.append(f"| a/d = {a} | {PRESET_OF_RESOLUTION.get(a, '-')} | {r['particles']} | {r['front_rms_error']:.3f} | "
-                     f"{r['front_max_error']:.3f} | {100 * r['volume_drift_rel']:.2f} % | {r['cg_iterations_mean']:.0f} | "
-                     f"{r.get('wall_time_s', float('nan')):.0f} |")
-    return lines + ["", "Recommended: `coarse` (a/d = 16) where the volume must hold within 1 %; `ci` for smoke tests.", ""]
-
-
-def plot(results, path):
+    frame(sim)
+    status, first, steady, steady_sim = "completed", 0.0, 0.0, 0.0
     try:
-        import matplotlib
+        t1 = time.perf_counter()
+        sim.run_until(min(t_end, per_frame * sim.dt), on_frame=frame, frame_every=per_frame)
+        wp.synchronize_device(sim.device)
+        first = time.perf_counter() - t1
+        t_start, tm0 = sim.time, t_metrics
+        t2 = time.perf_counter()
+        sim.run_until(t_end, on_frame=frame, frame_every=per_frame)
+        wp.synchronize_device(sim.device)
+        steady = time.perf_counter() - t2 - (t_metrics - tm0)
+        steady_sim = sim.time - t_start
+    except Diverged as e:
+        status = "diverged: " + str(e)[:160]
+    except Exception as e:  # an overflow is a result of the setting too
+        status = "failed: " + str(e).splitlines()[0][:160]
+    res = {}
+    for m in metrics:
+        res.update(m.result(sim))
+    stats = sim.stats()
+    water = stats.get("water", {})
+    soil = stats.get("soil", {})
+    flags = []
+    if water.get("cg_unconverged_steps"):
+        flags.append(f"unconverged PPE in {water['cg_unconverged_steps']} of {water.get('ppe_steps')} steps")
+    cap, used = soil.get("contact_capacity"), soil.get("neighbor_list_max")
+    if cap and used and used >= 0.9 * cap:
+        flags.append(f"contact list {used}/{cap}")
+    overlap = None
+    if sim.soil is not None and sim.soil.count and len(sim.soil.x.numpy()) <= 20000:
+        live = sim.soil.active.numpy()[: sim.soil.count] != 0
+        overlap = max_overlap(sim.soil.x.numpy()[: sim.soil.count][live].astype(np.float64),
+                              sim.soil.radius.numpy()[: sim.soil.count][live].astype(np.float64))
+    return dict(fill=fill, status=status, flags=flags, setup_s=setup, first_frame_s=first,
+                steady_wall_s_per_sim_s=(steady / steady_sim) if steady_sim > 0 else None,
+                metrics_s=t_metrics, steps=sim.step_count, dt=sim.dt, substeps=sim.substeps,
+                particles=sum(sim.particle_counts().values()), overlap_max_rel=overlap,
+                quantities=quantities(case, res, t_end))
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("matplotlib missing: no tradeoff.png (pip install warp-sphdem[viz])")
+
+def summarise(case: str, knob: str, rows: list, finest: int) -> list:
+    """Per setting: mean and spread of each quantity over the fills, error against its reference, cost."""
+    qspec = CASES[case]["quantities"]
+    out = []
+    ref = rows[finest]
+    for r in rows:
+        fills = [f for f in r["fills"] if f["status"] == "completed"]
+        s = dict(label=r["label"], overrides=r["overrides"], fills=len(r["fills"]),
+                 completed=len(fills), flags=sorted({x for f in r["fills"] for x in f["flags"]}),
+                 status=[f["status"] for f in r["fills"] if f["status"] != "completed"])
+        costs = [f["steady_wall_s_per_sim_s"] for f in fills if f["steady_wall_s_per_sim_s"]]
+        s["cost_wall_s_per_sim_s"] = float(np.mean(costs)) if costs else None
+        s["cost_spread"] = float(np.ptp(costs)) if len(costs) > 1 else 0.0
+        for k in ("setup_s", "first_frame_s", "metrics_s"):
+            v = [f[k] for f in fills]
+            s[k] = float(np.mean(v)) if v else None
+        ov = [f["overlap_max_rel"] for f in fills if f.get("overlap_max_rel") is not None]
+        s["overlap_max_rel"] = float(max(ov)) if ov else None
+        s["q"] = {}
+        for name, key, _kind in qspec:
+            v = np.array([f["quantities"].get(key) for f in fills], dtype=np.float64)
+            v = v[np.isfinite(v)]
+            s["q"][name] = dict(mean=float(v.mean()) if len(v) else None,
+                                spread=float(np.ptp(v)) if len(v) > 1 else 0.0)
+        out.append(s)
+    r0 = out[finest]
+    for s in out:
+        errs, resolved = {}, {}
+        for name, _key, kind in qspec:
+            m, mf = s["q"][name]["mean"], r0["q"][name]["mean"]
+            if m is None or mf is None:
+                errs[name] = None
+                continue
+            if kind == "published":
+                errs[name] = m  # the metric is itself the error against the published data
+                resolved[name] = True
+                continue
+            scale = abs(mf) if abs(mf) > 0 else 1.0
+            e = abs(m - mf) / scale
+            floor = max(s["q"][name]["spread"], r0["q"][name]["spread"]) / scale
+            errs[name] = e
+            resolved[name] = e > floor
+            s["q"][name]["noise_floor_rel"] = floor
+        s["errors"] = errs
+        s["resolved"] = resolved
+        fin = [(n, e) for n, e in errs.items() if e is not None and dict((q[0], q[2]) for q in qspec)[n] == "finest"]
+        s["error"] = max(e for _, e in fin) if fin else (next(iter(errs.values())) if errs else None)
+        s["within_floor"] = all(not resolved.get(n, False) or e <= REL_FLOOR for n, e in fin) if fin else None
+    # the front and the rule
+    pts = [(s["cost_wall_s_per_sim_s"], s["error"]) for s in out]
+    for i, s in enumerate(out):
+        c, e = pts[i]
+        s["pareto"] = c is not None and e is not None and not any(
+            c2 is not None and e2 is not None and c2 <= c and e2 <= e and (c2, e2) != (c, e) for c2, e2 in pts)
+    ok = [s for s in out if s["within_floor"] and not s["flags"] and not s["status"] and s["cost_wall_s_per_sim_s"]]
+    rec = min(ok, key=lambda s: s["cost_wall_s_per_sim_s"]) if ok else out[finest]
+    for s in out:
+        s["recommended"] = s is rec
+    return out
+
+
+def markdown(doc: dict) -> str:
+    lines = ["# Speed versus accuracy", "",
+             "Generated by `python tools/tradeoff.py` (method in its docstring); data in `docs/tradeoff.json`,",
+             "figure `docs/tradeoff.png`. Error: the largest relative deviation of the case's quantities from the",
+             "knob's finest setting (mean over the fills); the dam-break front is also compared with Martin & Moyce",
+             "(1952). `~` marks an error below the noise floor (the spread between fills): not resolved. **Bold**:",
+             "the recommended setting (the cheapest within the noise floor of the finest, no unconverged PPE step,",
+             "no near-full list); `*`: on the Pareto front. Cost: steady-state wall seconds per simulated second.", ""]
+    for key, run in sorted(doc.get("runs", {}).items()):
+        lines += [f"## {run['case']} / {run['knob']} ({run['device_name']}, resolution `{run['resolution']}`, "
+                  f"{run['fills']} fills, Warp {run['warp_version']}, commit {run['commit']}, {run['date']})", ""]
+        qn = [q[0] for q in CASES[run["case"]]["quantities"]]
+        lines.append("| setting | cost [wall s/sim s] | set-up [s] | first frame [s] | error | "
+                     + " | ".join(qn) + " | flags |")
+        lines.append("|" + " --- |" * (6 + len(qn)))
+        for s in run["settings"]:
+            def fmt(n):
+                qv = s["q"][n]
+                if qv["mean"] is None:
+                    return "-"
+                e = s["errors"].get(n)
+                tag = "" if s["resolved"].get(n, True) else " ~"
+                return f"{qv['mean']:.4g} ±{qv['spread']:.2g}" + (f" ({e:.2g}{tag})" if e is not None else "")
+            lab = s["label"] + (" *" if s["pareto"] else "")
+            if s["recommended"]:
+                lab = f"**{lab}**"
+            cost = f"{s['cost_wall_s_per_sim_s']:.3g}" if s["cost_wall_s_per_sim_s"] else "-"
+            err = f"{s['error']:.3g}" if s["error"] is not None else "-"
+            fl = "; ".join(s["flags"] + s["status"]) or ""
+            lines.append(f"| {lab} | {cost} | {s['setup_s'] or 0:.2f} | {s['first_frame_s'] or 0:.2f} | {err} | "
+                         + " | ".join(fmt(n) for n in qn) + f" | {fl} |")
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def plot(doc: dict, path: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = sorted(doc.get("runs", {}).values(), key=lambda r: (r["case"], r["knob"]))
+    cases = sorted({r["case"] for r in runs})
+    if not cases:
         return
-    studies = list(results["studies"].items())
-    if not studies:
-        return
-    cols = min(3, len(studies))
-    rows = math.ceil(len(studies) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
-    for ax, (name, st) in zip(axes.ravel(), studies):
-        pts = [r for r in st["rows"] if r.get("error") is not None]
-        ax.set_title(name, fontsize=9)
-        if not pts:
-            continue
-        ax.scatter([r["wall_time_s"] for r in pts], [max(r["error"], 1e-6) for r in pts], c="tab:blue")
-        front = sorted((r for r in pts if r.get("pareto")), key=lambda r: r["wall_time_s"])
-        ax.plot([r["wall_time_s"] for r in front], [max(r["error"], 1e-6) for r in front], "--", c="tab:gray")
-        for r in pts:
-            ax.annotate(r["label"], (r["wall_time_s"], max(r["error"], 1e-6)), fontsize=7,
-                        color="tab:red" if r.get("recommended") else "k")
+    fig, axes = plt.subplots(1, len(cases), figsize=(4.2 * len(cases), 3.6), squeeze=False)
+    for ax, case in zip(axes[0], cases):
+        for r in (r for r in runs if r["case"] == case):
+            pts = [(s["cost_wall_s_per_sim_s"], max(s["error"], 1e-6), s) for s in r["settings"]
+                   if s["cost_wall_s_per_sim_s"] and s["error"] is not None]
+            if not pts:
+                continue
+            line, = ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=4, lw=0.8,
+                            label=f"{r['knob']} ({r['resolution']})")
+            for c, e, s in pts:
+                if s["pareto"]:
+                    ax.plot(c, e, "o", mfc="none", mec="k", ms=8)
+                if s["recommended"]:
+                    ax.plot(c, e, "*", color=line.get_color(), ms=12)
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("wall time [s]")
-        ax.set_ylabel(ERROR_NAMES[st["error_kind"]], fontsize=8)
-    for ax in axes.ravel()[len(studies):]:
-        ax.axis("off")
+        ax.set_title(case, fontsize=9)
+        ax.set_xlabel("wall s per simulated s")
+        ax.set_ylabel("error (rel. to finest)")
+        ax.legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
 
 
-def update_readme(md: str):
-    readme = ROOT / "README.md"
-    text = readme.read_text()
-    section = "## Speed versus accuracy\n\n" + md.strip() + "\n\n![error against wall time](docs/tradeoff.png)\n"
-    if "## Speed versus accuracy" in text:
-        text = re.sub(r"## Speed versus accuracy\n.*?(?=\n## |\Z)", section.rstrip("\n") + "\n", text, flags=re.S)
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    readme.write_text(text)
+def _commit() -> str:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except Exception:
+        return "unknown"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated subset of {', '.join(CASES)}")
+    ap.add_argument("--knobs", default=None, help="comma-separated subset of the knobs")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--resolution", default="ci", help="scene preset (ci, coarse, seed)")
+    ap.add_argument("--fills", type=int, default=3, help="fills per setting (scene.seed = 1..F), at least 3")
+    ap.add_argument("--end", type=float, default=None, help="simulated end time, s (default: the case's)")
+    ap.add_argument("--out", default=str(ROOT / "docs"))
+    ap.add_argument("--report-only", action="store_true", help="rewrite tradeoff.md and .png from tradeoff.json")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    path = out / "tradeoff.json"
+    doc = json.loads(path.read_text()) if path.exists() else {}
+    if "runs" not in doc:
+        doc = {"runs": {}}
+    if not args.report_only:
+        import datetime as dt
+
+        import warp as wp
+
+        wp.config.quiet = True
+        dev = wp.get_device(args.device)
+        for case in args.cases.split(","):
+            if case not in CASES:
+                print(f"--cases: unknown case '{case}'; allowed: {', '.join(CASES)}", file=sys.stderr)
+                return 2
+            spec = CASES[case]
+            for knob, (settings, finest) in spec["knobs"].items():
+                if args.knobs and knob not in args.knobs.split(","):
+                    continue
+                rows = []
+                for label, ov in settings:
+                    fills = [run_one(case, ov, f, args.device, args.resolution,
+                                     args.end if args.end is not None else spec.get("end"))
+                             for f in range(1, args.fills + 1)]
+                    rows.append(dict(label=label, overrides=ov, fills=fills))
+                    c = [f["steady_wall_s_per_sim_s"] for f in fills if f["steady_wall_s_per_sim_s"]]
+                    print(f"{case} {knob} {label}: cost {np.mean(c) if c else float('nan'):.3g} wall s/sim s, "
+                          f"{[f['status'] for f in fills if f['status'] != 'completed'] or 'completed'}", flush=True)
+                key = f"{case}/{knob}/{dev.name}/{args.resolution}"
+                doc["runs"][key] = dict(case=case, knob=knob, device=str(dev), device_name=dev.name,
+                                        resolution=args.resolution, fills=args.fills, warp_version=wp.__version__,
+                                        commit=_commit(), date=dt.date.today().isoformat(),
+                                        settings=summarise(case, knob, rows, finest), raw=rows)
+                out.mkdir(parents=True, exist_ok=True)
+                path.write_text(json.dumps(doc, indent=1) + "\n")
+    (out / "tradeoff.md").write_text(markdown(doc))
+    plot(doc, out / "tradeoff.png")
+    return 0
 
 
 if __name__ == "__main__":
