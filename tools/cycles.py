@@ -16,7 +16,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tomllib
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python < 3.11
+    import tomli as tomllib  # type: ignore[no-redef]
 
 import numpy as np
 
@@ -61,8 +64,8 @@ def cycles(run_dir: str) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("runs", nargs="+")
-    ap.add_argument("--json")
+    ap.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders of ground-collapse with water.supply")
+    ap.add_argument("--json", metavar="OUT", help="also write the cycles of every run to this JSON file")
     a = ap.parse_args(argv)
     out = {}
     for r in a.runs:

@@ -1,19 +1,19 @@
-"""Tile the PNGs that ``warp-sphdem render`` wrote into one figure for the docs.
+"""Tile the PNGs that ``warp-sphdem render`` wrote into one figure.
 
 ``python tools/montage.py OUT.png A.png B.png ... [--cols 3] [--scale 0.5]``
 
 Row-major, white background, downscaled by ``--scale`` and stored with a 256-colour palette, so that a
-six-panel figure stays near 150 kB in the repository.
+six-panel figure stays near 150 kB.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from PIL import Image
 
+def montage(paths, cols: int = 3, scale: float = 0.5):
+    from PIL import Image  # Pillow comes with matplotlib (the viz extra)
 
-def montage(paths, cols: int = 3, scale: float = 0.5) -> Image.Image:
     ims = [Image.open(p).convert("RGB") for p in paths]
     w = max(im.size[0] for im in ims)
     h = max(im.size[1] for im in ims)
@@ -29,10 +29,10 @@ def montage(paths, cols: int = 3, scale: float = 0.5) -> Image.Image:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("out")
-    ap.add_argument("images", nargs="+")
-    ap.add_argument("--cols", type=int, default=3)
-    ap.add_argument("--scale", type=float, default=0.5)
+    ap.add_argument("out", help="the PNG to write")
+    ap.add_argument("images", nargs="+", help="the panels, row-major")
+    ap.add_argument("--cols", type=int, default=3, help="panels per row (default 3)")
+    ap.add_argument("--scale", type=float, default=0.5, help="size factor in (0, 4] (default 0.5)")
     a = ap.parse_args(argv)
     if a.cols < 1 or not 0.0 < a.scale <= 4.0:
         ap.error("--cols must be >= 1 and --scale in (0, 4]")

@@ -26,12 +26,12 @@ def last_frame(path: Path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--scene", default="ground-collapse-dry")
-    ap.add_argument("--resolution", default="ci")
-    ap.add_argument("--T", type=float, default=0.1)
-    ap.add_argument("--json", default=None)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    ap.add_argument("--scene", default="ground-collapse-dry", help="built-in scene or .toml (default ground-collapse-dry)")
+    ap.add_argument("--resolution", default="ci", help="preset (default ci)")
+    ap.add_argument("--T", type=float, default=0.1, help="simulated time of the interrupted run in s; both end at 2T")
+    ap.add_argument("--json", default=None, metavar="OUT", help="also write the differences to this JSON file")
     args = ap.parse_args(argv)
     from warp_sphdem.runner import RunOptions, run
 
