@@ -1,75 +1,103 @@
 """The simulation: a scene's model, state and controls on one device, the solvers its modules switch on, and
 the step.
 
-Every solver derives from :class:`warp_sphdem.solvers.base.Solver` (time-step limits, ``step(dt)`` with
-device work only, ``check``, ``stats``, checkpoint arrays) and is built from the model, the state and the
-controls alone. One outer step of ``dt`` seconds: the water solver, if any, advances by ``dt``; the soil
-solver by ``substeps`` DEM steps of ``dt / substeps``; a coupling solver, when the scene couples the phases,
-owns both and orders them itself. Then the step counter advances on the device, each phase passes the
-boundary/guard kernel, and a groundwater supply (``water.supply``, :mod:`warp_sphdem.solvers.supply`) puts
-retired water back.
+Every solver derives from :class:`warp_sphdem.solvers.base.Solver` and is built from the model, the state
+and the controls alone. One outer step of ``dt`` seconds: the water solver, if any, advances by ``dt``; the
+soil solver by ``substeps`` DEM steps of ``dt / substeps``; a coupling solver, when the scene couples the
+phases, owns both and orders them itself. Then the step counter advances on the device (it opens the outlet
+at ``domain.outlet.open_time``), each phase passes the boundary/guard kernel (:mod:`warp_sphdem.guard`), and
+a groundwater supply (``water.supply``, :mod:`warp_sphdem.solvers.supply`) puts retired water back. The
+step is device work only, so on CUDA a run of steps is captured once as a graph and replayed.
 """
 
 from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
-from warp_sphdem.scene.config import SceneError
+from warp_sphdem import guard
+from warp_sphdem.guard import Diverged, GuardTrip
 from warp_sphdem.kernels import guard as gk
-from warp_sphdem.scene.schema import WALL_NAMES
-from warp_sphdem.scene.schema import Scene
 from warp_sphdem.model import build as build_model
-from warp_sphdem.state import Particles
+from warp_sphdem.scene.config import SceneError
+from warp_sphdem.scene.schema import Scene
+from warp_sphdem.state import Particles, frame_array
 
-__all__ = ["Simulation", "Diverged", "GuardTrip"]
-
-
-class Diverged(RuntimeError):
-    """The divergence guard tripped; the message names phase, particle, step and the likely cause."""
-
-
-@dataclass
-class GuardTrip:
-    phase: str
-    code: int
-    particle: int
-    step: int
-    time: float
-
-
-_CAUSES = {
-    gk.GUARD_NONFINITE: ("a non-finite (NaN/Inf) position or velocity",
-                         "time step too large for the contact stiffness, sound speed or viscosity, "
-                         "or a failed pressure solve"),
-    gk.GUARD_SPEED: ("a speed above the bound of {limit:.3g} m/s",
-                     "time step too large for the stiffness (energy is being created), or overlapping "
-                     "initial particles"),
-    gk.GUARD_OUTSIDE: ("a position outside the domain past a solid wall",
-                       "particles tunnel through walls: time step too large for the wall stiffness"),
-}
-
-
-# output field name -> Phase array name, where they differ (frames.h5 and the metrics use the field names)
-FIELD_ARRAYS = {"position": "x", "velocity": "v", "id": "ids"}
-
-
-def frame_array(p, name: str):
-    """The device array behind output field ``name`` of phase ``p``, or None where the phase has none."""
-    key = FIELD_ARRAYS.get(name, name)
-    if key in ("x", "v", "radius", "ids", "saturation", "mass", "active") or key in p.fields:
-        return p.array(key)
-    return None
+__all__ = ["Simulation", "Diverged", "GuardTrip", "default_device", "frame_array", "choose_dt", "settle_soil"]
 
 
 def default_device() -> str:
+    """The first CUDA device, else the CPU."""
     if wp.get_cuda_device_count() > 0:
         return "cuda:0"
     return "cpu"
+
+
+def choose_dt(scene: Scene, solvers: dict, log=print) -> tuple[float, int]:
+    """Outer step (s) and DEM sub-steps. The outer step is the water's (else the soil's), bounded by the
+    coupling's explicit drag; a requested ``time.dt`` above the stable limit is reduced with a warning when
+    ``time.auto_dt`` is on, refused (SceneError) otherwise; the step is then shortened to divide
+    ``time.output_interval`` so that frames land on exact times."""
+    t = scene.time
+    soil, water, coupling = solvers.get("soil"), solvers.get("water"), solvers.get("coupling")
+    outer, who = (water, "water") if water is not None else (soil, "soil")
+    if outer is None:
+        return (t.dt if t.dt > 0 else t.output_interval), 1
+    limit = outer.dt_limit()
+    dt = t.dt if t.dt > 0 else outer.dt_suggested()
+    if coupling is not None and coupling.dt_limit() < limit:
+        outer, who, limit = coupling, "coupling", coupling.dt_limit()
+        if t.dt <= 0:
+            dt = min(dt, coupling.dt_suggested())
+    if dt > limit:
+        msg = f"time.dt: {dt:.4g} s exceeds the stable limit {limit:.4g} s of the {who} ({outer.limit_reason()})"
+        if not t.auto_dt or t.dt <= 0:
+            raise SceneError(f"{scene.scene.name}: {msg}; allowed: dt <= {limit:.4g} s, or 0 for automatic")
+        log(f"warning: {msg}; using {limit:.4g} s")
+        dt = limit
+    per_frame = max(1, math.ceil(t.output_interval / dt - 1e-9))
+    dt = t.output_interval / per_frame
+    substeps = 1
+    if water is not None and soil is not None:
+        substeps = t.dem_substeps if t.dem_substeps > 0 else max(1, math.ceil(dt / soil.dt_suggested() - 1e-9))
+        if dt / substeps > soil.dt_limit():
+            raise SceneError(f"{scene.scene.name}: time.dem_substeps: {substeps} gives a DEM step "
+                             f"{dt / substeps:.4g} s above the soil's stable limit {soil.dt_limit():.4g} s; "
+                             f"allowed: >= {math.ceil(dt / soil.dt_limit())}")
+    return dt, substeps
+
+
+def settle_soil(dem, outlet_open: wp.array, duration: float, log=print):
+    """Dry pre-settle (``soil.settle_time``): the DEM alone, outlet closed, for ``duration`` s at its own step,
+    then every grain brought to rest (velocity and spin zeroed; contact springs and bridges kept, so the bed
+    stays in the equilibrium it reached). It runs before the water solver and the coupling are built, so the
+    pore water is laid into the settled bed at rest density instead of being squeezed out by the compaction
+    of the fill in the first coupled steps. Not part of the simulated time."""
+    p = dem.p
+    if p.count == 0:
+        return
+    dt = dem.dt_suggested()
+    n = max(1, math.ceil(duration / dt - 1e-9))
+    was_open = outlet_open.numpy().copy()
+    outlet_open.zero_()
+    t0 = _time.perf_counter()
+    for _ in range(n):
+        dem.step(duration / n)
+    dem.check(0)
+    v = p.v.numpy()[: p.count]
+    if not np.all(np.isfinite(v)) or not np.all(np.isfinite(p.x.numpy()[: p.count])):
+        raise Diverged(f"soil.settle_time: the dry pre-settle of {duration:g} s diverged (non-finite state); "
+                       f"allowed: a fill without overlapping grains, or settle_time = 0")
+    vmax = float(np.linalg.norm(v, axis=1).max())
+    p.v.zero_()
+    dem.omega.zero_()
+    dem.time.zero_()
+    outlet_open.assign(was_open)
+    log(f"settled the soil for {duration:g} s ({n} DEM steps, {_time.perf_counter() - t0:.1f} s wall; "
+        f"max speed {vmax:.3g} m/s before rest)")
 
 
 class Simulation:
@@ -87,12 +115,12 @@ class Simulation:
         self.phases: dict[str, Particles] = {k: Particles(self.model.phases[k], ps)
                                              for k, ps in self.state.phases.items()}
         self.status = wp.zeros(gk.GUARD_STATUS_SIZE, dtype=wp.int32, device=self.device)
-        self._reset_status()
+        guard.reset(self.status)
         self.time = 0.0
         self.step_count = 0
         self.solvers = self._make_solvers()
-        self.dt, self.substeps = self._choose_dt()
-        self.speed_limit = self._speed_limit()
+        self.dt, self.substeps = choose_dt(scene, self.solvers, self.log)
+        self.speed_limit = guard.speed_limit(scene, self.phases)
         self.supply = None
         if self.water is not None and scene.water.supply.enabled:
             from warp_sphdem.solvers.supply import WaterSupply
@@ -157,82 +185,7 @@ class Simulation:
         return solvers
 
     def _settle(self, dem, duration: float):
-        """Dry pre-settle (``soil.settle_time``): the DEM alone, outlet closed, for ``duration`` s at its own
-        step, then every grain brought to rest (velocity and spin zeroed; contact springs and bridges kept,
-        so the bed stays in the equilibrium it reached). Runs before the water solver and the coupling are
-        built, so the pore water is laid into the settled bed at rest density
-        (:meth:`warp_sphdem.solvers.coupling.CouplingSolver._initial_pore_water`) instead of being squeezed
-        out by the compaction of the fill in the first steps of the coupled run. Not part of the simulated
-        time."""
-        p = dem.p
-        if p.count == 0:
-            return
-        dt = dem.dt_suggested()
-        n = max(1, math.ceil(duration / dt - 1e-9))
-        was_open = self.outlet_open.numpy().copy()
-        self.outlet_open.zero_()
-        t0 = _time.perf_counter()
-        for _ in range(n):
-            dem.step(duration / n)
-        dem.check(0)
-        v = p.v.numpy()[: p.count]
-        if not np.all(np.isfinite(v)) or not np.all(np.isfinite(p.x.numpy()[: p.count])):
-            raise Diverged(f"soil.settle_time: the dry pre-settle of {duration:g} s diverged (non-finite state); "
-                           f"allowed: a fill without overlapping grains, or settle_time = 0")
-        vmax = float(np.linalg.norm(v, axis=1).max())
-        p.v.zero_()
-        dem.omega.zero_()
-        dem.time.zero_()
-        self.outlet_open.assign(was_open)
-        self.log(f"settled the soil for {duration:g} s ({n} DEM steps, {_time.perf_counter() - t0:.1f} s wall; "
-                 f"max speed {vmax:.3g} m/s before rest)")
-
-    def _choose_dt(self):
-        """Outer step and DEM sub-steps. A requested dt above a solver's stable limit is reduced with a
-        warning when ``time.auto_dt`` is on, refused (SceneError) otherwise."""
-        t = self.scene.time
-        soil, water = self.solvers.get("soil"), self.solvers.get("water")
-        outer = water if water is not None else soil
-        if outer is None:
-            return (t.dt if t.dt > 0 else t.output_interval), 1
-        limit = outer.dt_limit()
-        dt = t.dt if t.dt > 0 else outer.dt_suggested()
-        coupling = self.solvers.get("coupling")
-        if coupling is not None and coupling.dt_limit() < limit:
-            outer = coupling  # the explicit drag, not the water, bounds the step
-            limit = coupling.dt_limit()
-            if t.dt <= 0:
-                dt = min(dt, coupling.dt_suggested())
-        if dt > limit:
-            msg = (f"time.dt: {dt:.4g} s exceeds the stable limit {limit:.4g} s of the "
-                   f"{'water' if outer is water else 'coupling' if outer is coupling else 'soil'} ({outer.limit_reason()})")
-            if not t.auto_dt or t.dt <= 0:
-                raise SceneError(f"{self.scene.scene.name}: {msg}; allowed: dt <= {limit:.4g} s, or 0 for automatic")
-            self.log(f"warning: {msg}; using {limit:.4g} s")
-            dt = limit
-        # whole steps per output frame, so frames land on exact times
-        per_frame = max(1, math.ceil(t.output_interval / dt - 1e-9))
-        dt = t.output_interval / per_frame
-        substeps = 1
-        if water is not None and soil is not None:
-            substeps = t.dem_substeps if t.dem_substeps > 0 else max(1, math.ceil(dt / soil.dt_suggested() - 1e-9))
-            if dt / substeps > soil.dt_limit():
-                raise SceneError(f"{self.scene.scene.name}: time.dem_substeps: {substeps} gives a DEM step "
-                                 f"{dt / substeps:.4g} s above the soil's stable limit {soil.dt_limit():.4g} s; "
-                                 f"allowed: >= {math.ceil(dt / soil.dt_limit())}")
-        return dt, substeps
-
-    def _speed_limit(self) -> float:
-        t = self.scene.time
-        if t.speed_limit > 0:
-            return t.speed_limit
-        ext = self.scene.domain.extent
-        gmag = float(np.linalg.norm(np.asarray(self.scene.domain.gravity)))
-        vmax0 = 0.0
-        for p in self.phases.values():
-            if p.count:
-                vmax0 = max(vmax0, float(np.abs(p.v.numpy()).max()))
-        return max(20.0 * math.sqrt(2.0 * gmag * max(ext)), 10.0 * vmax0, 1.0)
+        settle_soil(dem, self.outlet_open, duration, self.log)
 
     # ---- stepping -----------------------------------------------------------------------------------
     def step(self):
@@ -296,50 +249,25 @@ class Simulation:
         for _ in range(k):
             self.step()
 
-    def _reset_status(self):
-        s = np.full(gk.GUARD_STATUS_SIZE, gk.GUARD_NO_PARTICLE, dtype=np.int32)
-        s[0] = 0
-        self.status.assign(s)
-
     def check_guard(self) -> GuardTrip | None:
-        """Read the guard flags (one host synchronisation); the phase is decoded from the particle index,
-        which the guard numbers across the phases."""
+        """Each solver's own checks (e.g. a DEM contact-slot overflow raises a SceneError naming the key),
+        then the guard flags (one host synchronisation)."""
         for solver in self.solvers.values():
-            solver.check(self.step_count)  # e.g. DEM contact-slot overflow: raises a SceneError naming the key
-        s = self.status.numpy()
-        if s[0] == gk.GUARD_OK:
-            return None
-        code = int(s[0])
-        idx = int(s[1 + code])
-        # the guard numbers particles across the phases in order (soil, then water)
-        phase = next(iter(self.phases), "soil")
-        for name, p in self.phases.items():
-            if idx < p.count:
-                phase = name
-                break
-            idx -= p.count
-        return GuardTrip(phase=phase, code=code, particle=idx, step=self.step_count, time=self.time)
+            solver.check(self.step_count)
+        return guard.read(self.status, self.phases, self.step_count, self.time)
 
     def describe_trip(self, trip: GuardTrip) -> str:
-        what, cause = _CAUSES.get(trip.code, ("an unknown failure", "unknown"))
-        what = what.format(limit=self.speed_limit)
-        p = self.phases.get(trip.phase)
-        pid, where = trip.particle, ""
-        if p is not None and trip.particle < p.count:
-            pid = int(p.ids.numpy()[trip.particle])
-            xv = p.x.numpy()[trip.particle]
-            vv = p.v.numpy()[trip.particle]
-            where = (f" at x = ({xv[0]:.4g}, {xv[1]:.4g}, {xv[2]:.4g}) m, "
-                     f"v = ({vv[0]:.3g}, {vv[1]:.3g}, {vv[2]:.3g}) m/s")
-        n = int(self.scene.time.guard_interval)
-        # the flags gather over the steps between two checks, the lowest index winning: the particle named
-        # had the failure at one of those steps, its position and velocity are those of now
-        when = "" if n <= 1 else (f" (flagged within the last {n} steps, the lowest index flagged; its state "
-                                  f"now; time.guard_interval = 1 stops at the first)")
-        return (f"diverged at step {trip.step} (t = {trip.time:.6g} s): {trip.phase} particle {pid}{where} has {what}"
-                f"{when}; likely cause: {cause} (dt = {self.dt:.4g} s, {self.substeps} DEM sub-steps)")
+        return guard.describe(trip, self.phases, limit=self.speed_limit,
+                              guard_interval=self.scene.time.guard_interval, dt=self.dt, substeps=self.substeps)
 
     # ---- reporting ----------------------------------------------------------------------------------
+    def numpy(self, phase: str, names=None) -> dict:
+        """Host copies of a phase's particles (``"soil"`` or ``"water"``), keyed by field name:
+        :meth:`warp_sphdem.state.Particles.numpy`. Synchronises."""
+        if phase not in self.phases:
+            raise KeyError(f"phase '{phase}' is not in this scene; it has: {', '.join(self.phases) or 'none'}")
+        return self.phases[phase].numpy(names)
+
     def frame_fields(self, names) -> dict:
         """Host copies of the requested per-particle fields of every phase (synchronises)."""
         out = {}

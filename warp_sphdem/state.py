@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-__all__ = ["FIELDS", "FieldSpec", "PhaseState", "State", "Control", "Particles", "make_state"]
+__all__ = ["FIELDS", "FieldSpec", "PhaseState", "State", "Control", "Particles", "make_state", "frame_array",
+           "FIELD_ARRAYS"]
 
 
 @dataclass(frozen=True)
@@ -119,10 +120,37 @@ class Particles:
     def state_arrays(self) -> dict:
         return {k: self.array(k) for k in self.state_keys}
 
+    def numpy(self, names=None) -> dict:
+        """Host copies of the phase's ``count`` rows (synchronises), keyed by output field name
+        (``position``, ``velocity``, ``radius``, ``mass``, ``id``, ``active``, ``saturation`` and every
+        declared field the phase holds); ``names`` picks some."""
+        if names is None:
+            names = list(BASE_FIELDS) + list(self.fields)
+        out = {}
+        for n in names:
+            a = frame_array(self, n)
+            if a is None:
+                raise KeyError(f"{self.phase} has no field '{n}'; it has: {', '.join(list(BASE_FIELDS) + list(self.fields))}")
+            out[n] = a.numpy()[: self.count]
+        return out
+
     def bytes(self) -> int:
         arrs = [self.x, self.v, self.radius, self.mass, self.active, self.fixed, self.ids, self.saturation]
         arrs += list(self.fields.values())
         return int(sum(a.capacity for a in arrs))
+
+
+# output field name -> Particles attribute, where they differ (frames.h5 and the metrics use the field names)
+FIELD_ARRAYS = {"position": "x", "velocity": "v", "id": "ids"}
+BASE_FIELDS = ("position", "velocity", "radius", "mass", "id", "active", "saturation")
+
+
+def frame_array(p: Particles, name: str):
+    """The device array behind output field ``name`` of phase ``p``, or None where the phase has none."""
+    key = FIELD_ARRAYS.get(name, name)
+    if key in ("x", "v", "radius", "ids", "saturation", "mass", "active") or key in p.fields:
+        return p.array(key)
+    return None
 
 
 def _pad(a: np.ndarray, n: int) -> np.ndarray:
