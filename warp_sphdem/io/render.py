@@ -3,7 +3,7 @@
 One PNG per chosen frame, ``RUN_DIR/render/<field>_<axis><value>_<frame>.png``: the particles of a slab
 ``|axis - value| < d`` (d: one particle diameter, the median over the frame) drawn at their true size in
 the plane of the other two axes, coloured by the field on the fixed scale of
-:func:`warp_sphdem.io.usd.color_range` (the same as the USD ``displayColor``), with a colour bar, a scale bar
+:func:`warp_sphdem.io.colors.color_range` (the same as the USD ``displayColor``), with a colour bar, a scale bar
 in mm, the time stamp and the solid walls (the floor broken at the outlet) of the slice. Default slice:
 the mid-plane of the thinner horizontal axis of the domain (for the paper's thin box, the x-z section).
 Phases without the field are drawn in grey. matplotlib is an optional extra (``warp-sphdem[viz]``).
@@ -17,11 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sphdem.io.usd import COLOR_FIELDS
-
-from warp_sphdem.io.usd import color_range
-
-from warp_sphdem.io.usd import derive_field
+from warp_sphdem.io.colors import COLOR_FIELDS, color_range, colormap, derive_field
+from warp_sphdem.io.run_folder import open_run
+from warp_sphdem.scene.config import SceneError
 
 __all__ = ["render_run", "render_frame", "parse_slice", "parse_frames"]
 
@@ -29,8 +27,6 @@ _GREY = (0.75, 0.75, 0.75)
 
 
 def _fail(msg):
-    from warp_sphdem.scene.config import SceneError
-
     raise SceneError(msg)
 
 
@@ -138,8 +134,6 @@ def render_frame(path: Path, scene, time: float, data: dict, *, field: str, axis
     from matplotlib.figure import Figure
     from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
-    from warp_sphdem.io.usd import colormap
-
     u, v, ulim, vlim = view
     lo, hi, cmap_name, label = color_range(scene, field, max_id=max_id)
     radii = [a["radius"][np.asarray(a["active"], bool)] for a in data.values() if "radius" in a]
@@ -206,14 +200,10 @@ def render_run(run_dir, field: str = "vz", slice_spec: str | None = None, frames
         return 2
     import h5py
 
-    from warp_sphdem.scene.loading import load_scene
-
-    run = Path(run_dir)
-    if not (run / "frames.h5").exists() or not (run / "scene.toml").exists():
-        _fail(f"render: {run} has no frames.h5 and scene.toml (not a run folder)")
+    folder = open_run(run_dir, "render")
+    run, scene = folder.path, folder.scene
     if field not in COLOR_FIELDS:
         _fail(f"render --field: '{field}' is not a colour field; allowed: {', '.join(COLOR_FIELDS)}")
-    scene = load_scene(str(run / "scene.toml"), resolution="auto").scene
     axis, value = parse_slice(slice_spec, scene)
     out = run / "render"
     out.mkdir(exist_ok=True)

@@ -22,139 +22,62 @@ time code = simulated time / output interval = output frame number; ``framesPerS
 frames per second. ``startTimeCode``/``endTimeCode`` follow the frames written.
 
 Memory: a ``.usdc`` layer is saved after every frame; the crate format appends the new samples to the file
-and keeps the saved ones file-backed, so memory stays bounded by one frame (measured on one CPU core:
-60 frames of 200k points with velocities, ids, widths, 3 primvars and colours, resident memory flat at
-147 MB while the file grew to 576 MB, 0.13-0.24 s per frame). ``.usda`` (``--ascii``) is text,
-rewritten whole on save, so it is saved once at the end: use it for small runs.
+and keeps the saved ones file-backed, so memory stays bounded by one frame. ``.usda`` (``--ascii``) is
+text, rewritten whole on save, so it is saved once at the end: use it for small runs. A stage reopened at
+``--resume`` drops the samples later than the resumed time (a killed run may have saved frames past its
+last checkpoint); one that cannot be read is kept as ``scene.usdc.damaged`` and rebuilt from ``frames.h5``.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
 import numpy as np
 
+from warp_sphdem.io.colors import COLOR_FIELDS, color_range, colormap, derive_field
+from warp_sphdem.io.run_folder import open_run
+from warp_sphdem.scene.config import SceneError
+from warp_sphdem.scene.schema import Scene
+
 __all__ = ["UsdWriter", "export_usd", "colormap", "derive_field", "color_range", "COLOR_FIELDS",
            "TIME_FIELDS"]
 
-COLOR_FIELDS = ("vz", "speed", "pressure", "porosity", "saturation", "id")
 # fields that never become primvars (they are the Points schema attributes)
 _SCHEMA_FIELDS = ("position", "velocity", "radius", "id", "active")
 TIME_FIELDS = ("vz", "speed", "pressure", "porosity", "saturation", "density", "free_surface", "omega")
 
-# colormap anchors sampled from matplotlib's viridis and coolwarm (11 points, linear between them)
-_CMAPS = {
-    "viridis": np.array([
-        [0.267, 0.0049, 0.3294], [0.2826, 0.1409, 0.4575], [0.2539, 0.2653, 0.53], [0.2068, 0.3718, 0.5531],
-        [0.1636, 0.4711, 0.5581], [0.1276, 0.5669, 0.5506], [0.1347, 0.6586, 0.5176], [0.2669, 0.7488, 0.4406],
-        [0.4775, 0.8214, 0.3182], [0.7414, 0.8734, 0.1496], [0.9932, 0.9062, 0.1439]]),
-    "coolwarm": np.array([
-        [0.2298, 0.2987, 0.7537], [0.3483, 0.4657, 0.8883], [0.4839, 0.622, 0.9748], [0.6193, 0.7441, 0.9989],
-        [0.7536, 0.8302, 0.9609], [0.8674, 0.8644, 0.8626], [0.9473, 0.7947, 0.717], [0.9685, 0.674, 0.5566],
-        [0.9318, 0.5191, 0.4065], [0.8394, 0.3219, 0.2649], [0.7057, 0.0156, 0.1502]]),
-}
-_CMAPS["coolwarm_r"] = _CMAPS["coolwarm"][::-1].copy()
 
-
-def colormap(values, lo: float, hi: float, name: str = "viridis") -> np.ndarray:
-    """RGB in [0, 1], shape (N, 3), of ``values`` mapped linearly from [lo, hi] (clipped)."""
-    table = _CMAPS[name]
-    v = np.asarray(values, dtype=np.float64)
-    s = np.clip((v - lo) / (hi - lo if hi > lo else 1.0), 0.0, 1.0)
-    s = np.where(np.isfinite(s), s, 0.0) * (len(table) - 1)
-    i = np.minimum(s.astype(np.int64), len(table) - 2)
-    w = (s - i)[:, None]
-    return (table[i] * (1.0 - w) + table[i + 1] * w).astype(np.float32)
-
-
-def derive_field(arrays: dict, name: str):
-    """A per-particle field of one phase's frame arrays: ``vz`` and ``speed`` from ``velocity``, others as
-    stored. None when the frame lacks it."""
-    if name == "vz":
-        return arrays["velocity"][:, 2] if "velocity" in arrays else None
-    if name == "speed":
-        return np.linalg.norm(arrays["velocity"], axis=1) if "velocity" in arrays else None
-    return arrays.get(name)
-
-
-def _column_height(scene) -> float:
-    """Fall height for the colour ranges: top of the particle regions above the floor (m)."""
-    floor = scene.domain.lo[2]
-    tops = []
-    for r in scene.regions:
-        if r.shape == "box":
-            tops.append(r.hi[2])
-        elif r.shape == "cylinder":
-            tops.append(r.center[2] + r.height)
-        elif r.shape == "sphere":
-            tops.append(r.center[2] + r.radius)
-        elif r.points:
-            tops.append(max(p[2] for p in r.points))
-    h = (max(tops) - floor) if tops else 0.0
-    return h if h > 0 else scene.domain.extent[2]
-
-
-def color_range(scene, name: str, *, max_id: int = 0):
-    """(lo, hi, colormap, label) of a colour field, fixed from the scene so every frame and every run of the
-    scene shares one scale: velocities up to the free-fall speed sqrt(2 g H) from the column height H,
-    pressure up to the hydrostatic rho_w g H, fractions in [0, 1]."""
-    g = float(np.linalg.norm(scene.domain.gravity)) or 9.81
-    h = _column_height(scene)
-    vref = math.sqrt(2.0 * g * h)
-    if name == "vz":
-        # reversed so that falling (negative vz) is warm, as the paper's downward-velocity figures
-        return -vref, vref, "coolwarm_r", "v_z [m/s] (negative = downward)"
-    if name == "speed":
-        return 0.0, vref, "viridis", "speed [m/s]"
-    if name == "pressure":
-        return 0.0, scene.water.density * g * h, "viridis", "pressure [Pa]"
-    if name in ("porosity", "saturation"):
-        return 0.0, 1.0, "viridis", name
-    if name == "id":
-        return 0.0, float(max(max_id, 1)), "viridis", "particle id"
-    raise ValueError(name)
-
-
-def _fail(msg):
-    from warp_sphdem.scene.config import SceneError
-
-    raise SceneError(msg)
-
-
-def _time_codes_per_second(scene) -> float:
-    return 1.0 / scene.time.output_interval
+def _source(source) -> tuple:
+    """(scene, largest particle id, simulated time) of a Scene (an export: ids from the frames, no time) or
+    of a Simulation (a live run)."""
+    if isinstance(source, Scene):
+        return source, 0, None
+    return source.scene, max([p.count - 1 for p in source.phases.values()] + [0]), source.time
 
 
 class UsdWriter:
-    """A run's USD stage, one frame per :meth:`write`. ``sim_or_scene``: the Simulation (live run) or the
-    Scene (export). ``append`` reopens an existing stage after ``--resume`` and drops the samples later than
-    the resumed time (a killed run may have saved frames past its last checkpoint)."""
+    """A run's USD stage, one frame per :meth:`write`. ``source``: the
+    :class:`~warp_sphdem.simulation.Simulation` of a live run, or the Scene of an export. ``append`` reopens
+    an existing stage after ``--resume``, cut at the simulation's time."""
 
-    def __init__(self, path, sim_or_scene, *, append: bool = False, color_by: str = "vz", fields=None,
+    def __init__(self, path, source, *, append: bool = False, color_by: str = "vz", fields=None,
                  save_every_frame: bool | None = None):
         from pxr import Sdf, Usd
 
         self.path = Path(path)
-        from warp_sphdem.scene.schema import Scene
-
-        scene = sim_or_scene if isinstance(sim_or_scene, Scene) else sim_or_scene.scene
-        self.scene = scene
+        self.scene, self.max_id, self.resume_time = _source(source)
         self.color_by = color_by
         self.fields = None if fields is None else list(fields)
-        self.tcps = _time_codes_per_second(scene)
+        self.tcps = 1.0 / self.scene.time.output_interval
         ascii_ = self.path.suffix == ".usda"
         self.save_every_frame = (not ascii_) if save_every_frame is None else save_every_frame
-        self.max_id = 0
-        if hasattr(sim_or_scene, "phases"):
-            self.max_id = max([p.count - 1 for p in sim_or_scene.phases.values()] + [0])
         self.frames = 0
         self.start = None
         self.end = None
         layer = None
         if append:  # a stage missing or unreadable at --resume is rebuilt from frames.h5
-            layer = self._reopen(sim_or_scene) if self.path.exists() else self._rebuild(sim_or_scene)
+            layer = self._reopen() if self.path.exists() else self._rebuild()
         if layer is None:
             if self.path.exists():
                 self.path.unlink()
@@ -248,13 +171,12 @@ class UsdWriter:
             cyl.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*gray)]))
             cyl.AddTranslateOp().Set(Gf.Vec3d(c.center[0], c.center[1], c.base + 0.5 * c.height))
 
-    def _reopen(self, sim, *, rebuilt: bool = False):
-        """The existing stage with samples after the resumed time removed. One that cannot be read (a run
-        killed while saving it: about 1 in 12 random kills in a trial) is kept as ``scene.usdc.damaged`` and
-        rebuilt from ``frames.h5``."""
+    def _reopen(self, *, rebuilt: bool = False):
+        """The existing stage with samples after the resumed time removed; one that cannot be read is
+        rebuilt (:meth:`_rebuild`)."""
         from pxr import Sdf, Usd
 
-        cut = self._code(getattr(sim, "time", float("inf")))
+        cut = self._code(float("inf") if self.resume_time is None else self.resume_time)
         try:
             layer = Sdf.Layer.FindOrOpen(str(self.path))
             if layer is None:
@@ -272,22 +194,23 @@ class UsdWriter:
             self.stage = None  # release the layer so the rebuild can create the file anew
             if rebuilt:
                 return None
-            return self._rebuild(sim)
+            return self._rebuild()
         if codes:
             self.start, self.end = min(codes), max(codes)
             self.frames = len(codes)
         return layer
 
-    def _rebuild(self, sim):
+    def _rebuild(self):
+        """The stage anew from ``frames.h5`` up to the resumed time; an unreadable one kept as ``.damaged``."""
         frames_h5 = self.path.parent / "frames.h5"
         if self.path.exists():
             os.replace(self.path, self.path.with_name(self.path.name + ".damaged"))
         if not frames_h5.exists():
             return None
         w = _export(frames_h5, self.scene, self.path, stride=1, fields=self.fields, color_by=self.color_by,
-                    t_max=getattr(sim, "time", None))
+                    t_max=self.resume_time)
         w.close()
-        return self._reopen(sim, rebuilt=True)
+        return self._reopen(rebuilt=True)
 
     def _code(self, t: float) -> float:
         return round(float(t) * self.tcps, 6)
@@ -402,25 +325,22 @@ def _export(frames_h5: Path, scene, out_path: Path, *, stride: int, fields, colo
 
 def export_usd(run_dir, stride: int = 1, fields=None, ascii: bool = False, color_by: str = "vz") -> int:
     """``warp-sphdem export-usd``: RUN_DIR/scene.usdc (or .usda) from RUN_DIR/frames.h5. Exit code."""
-    from warp_sphdem.scene.loading import load_scene
-
-    run = Path(run_dir)
-    if not (run / "frames.h5").exists() or not (run / "scene.toml").exists():
-        _fail(f"export-usd: {run} has no frames.h5 and scene.toml (not a run folder)")
+    run = open_run(run_dir, "export-usd")
     if int(stride) < 1:
-        _fail(f"export-usd --stride: {stride} is out of range; allowed: an integer >= 1")
+        raise SceneError(f"export-usd --stride: {stride} is out of range; allowed: an integer >= 1")
     if color_by not in COLOR_FIELDS:
-        _fail(f"export-usd --color-by: '{color_by}' is not a colour field; allowed: {', '.join(COLOR_FIELDS)}")
+        raise SceneError(f"export-usd --color-by: '{color_by}' is not a colour field; "
+                         f"allowed: {', '.join(COLOR_FIELDS)}")
     if isinstance(fields, str):
         fields = [s.strip() for s in fields.split(",") if s.strip()]
     if fields is not None:
         bad = [n for n in fields if n not in TIME_FIELDS]
         if bad:
-            _fail(f"export-usd --fields: '{bad[0]}' is not a primvar field; allowed: {', '.join(TIME_FIELDS)}")
-    scene = load_scene(str(run / "scene.toml"), resolution="auto").scene
-    out = run / ("scene.usda" if ascii else "scene.usdc")
+            raise SceneError(f"export-usd --fields: '{bad[0]}' is not a primvar field; "
+                             f"allowed: {', '.join(TIME_FIELDS)}")
+    out = run.path / ("scene.usda" if ascii else "scene.usdc")
     tmp = out.with_name("export-tmp" + out.suffix)
-    w = _export(run / "frames.h5", scene, tmp, stride=int(stride), fields=fields, color_by=color_by)
+    w = _export(run.frames, run.scene, tmp, stride=int(stride), fields=fields, color_by=color_by)
     n = w.frames
     w.close()
     os.replace(tmp, out)
