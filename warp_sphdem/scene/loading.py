@@ -1,4 +1,6 @@
-"""Built-in scenes and scene loading (name or path, resolution preset, ``--set`` overrides)."""
+"""Built-in scenes and scene loading: a built-in name or a ``.toml`` path, then the resolution preset
+(``[presets.<name>]``, ``auto`` picking ``seed`` on a GPU and ``coarse`` or ``ci`` on a CPU), then the
+``--set`` overrides, deep-merged in that order and validated once (:func:`warp_sphdem.scene.config.from_dict`)."""
 
 from __future__ import annotations
 
@@ -6,15 +8,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from warp_sphdem.scene.config import SceneError
-
-from warp_sphdem.scene.config import deep_merge
-
-from warp_sphdem.scene.config import from_dict
-
-from warp_sphdem.scene.config import load_toml
-
-from warp_sphdem.scene.config import parse_override
+from warp_sphdem.scene.config import SceneError, deep_merge, from_dict, load_toml, parse_override
 from warp_sphdem.scene.schema import Scene
 
 __all__ = ["LoadedScene", "builtin_scene_names", "builtin_scene_path", "load_scene", "pick_preset"]
