@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# the size rules hold for warp_sphdem/, kernels/ (functions exempt: a kernel is one device function) and tools/
 MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 80
 
@@ -50,6 +51,9 @@ PENDING: dict = {
     ("function", "warp_sphdem/runner.py"): _SHORTEN,
     ("function", "warp_sphdem/solvers/dem.py"): _SHORTEN,
     ("function", "warp_sphdem/solvers/isph.py"): _SHORTEN,
+    ("module", "tools/bench.py"): _SPLIT,
+    ("function", "tools/bench.py"): _SHORTEN,
+    ("function", "tools/cohesion_accuracy.py"): _SHORTEN,
     ("patch", "tests/test_isph.py"): _KEYS,
     ("patch", "tests/test_multigrid.py"): _KEYS,
     ("patch", "tests/test_wet.py"): _KEYS,
@@ -240,8 +244,9 @@ def test_device_code_imports_only_itself_and_warp():
     assert sorted(bad) == []
 
 
-def _package_files() -> list:
-    return [p for m, p in sorted(modules().items()) if m.startswith("warp_sphdem")]
+def _sized_files() -> list:
+    """Every module the size rules apply to: the package, the device code and the tools."""
+    return [p for _, p in sorted(modules().items())]
 
 
 def _param(rule: str, path: Path):
@@ -251,7 +256,7 @@ def _param(rule: str, path: Path):
     return pytest.param(path, id=rel, marks=marks)
 
 
-@pytest.mark.parametrize("path", [_param("module", p) for p in _package_files()])
+@pytest.mark.parametrize("path", [_param("module", p) for p in _sized_files()])
 def test_module_size(path):
     n = len(path.read_text().splitlines())
     assert n <= MAX_MODULE_LINES, f"{path.relative_to(ROOT)}: {n} lines"
@@ -273,7 +278,7 @@ def test_long_function_finder():
     assert long_functions(p) == []
 
 
-@pytest.mark.parametrize("path", [_param("function", p) for p in _package_files()
+@pytest.mark.parametrize("path", [_param("function", p) for p in _sized_files()
                                   if not _module_name(p).startswith(KERNELS)])
 def test_function_size(path):
     assert long_functions(path) == []

@@ -5,21 +5,16 @@ Stage layout (SI: ``metersPerUnit = 1``, ``upAxis = Z``)::
 
     /World                   Xform, the default prim
     /World/soil, /World/water
-                             UsdGeom.Points of the phase's *active* particles (retired ones are left out,
-                             ``ids`` say which is which): time-sampled ``points`` (m), ``velocities`` (m/s),
-                             ``widths`` (2 radius, m), ``ids``, ``extent``, and per-point primvars
-                             ``vz`` (m/s, up positive; negative = downward as in the paper's Figures 7, 8),
-                             ``speed`` (m/s) and, when the run holds them, ``pressure`` (Pa), ``porosity``,
-                             ``saturation``, ``density``, ``omega``...; ``primvars:displayColor`` from the
-                             ``color_by`` field through a fixed colormap (range in the primvar's customData)
-    /World/walls/<face>      Mesh per solid face of ``domain.walls``; the floor with an outlet is 4 quads
-                             around the opening
+                             UsdGeom.Points of the phase's active particles (``ids`` tell them apart):
+                             time-sampled ``points`` (m), ``velocities`` (m/s), ``widths`` (2 radius, m),
+                             ``ids``, ``extent``; primvars ``vz`` (m/s, up positive), ``speed`` and what the
+                             run holds (``pressure``, ``porosity``, ``saturation``, ...); ``displayColor``
+                             from the ``color_by`` field on its fixed range (:mod:`warp_sphdem.io.colors`)
+    /World/walls/<face>      Mesh per solid face; a floor with an outlet is 4 quads around the opening
     /World/outlet            Mesh: the opening itself, a translucent red quad
     /World/cylinders/cN      Cylinder walls, their lift time-sampled
 
-Time codes: one code per ``time.output_interval`` (``timeCodesPerSecond = 1 / output_interval``), so
-time code = simulated time / output interval = output frame number; ``framesPerSecond = 24`` plays 24 output
-frames per second. ``startTimeCode``/``endTimeCode`` follow the frames written.
+Time code = simulated time / ``time.output_interval`` = output frame number; ``framesPerSecond = 24``.
 
 Memory: a ``.usdc`` layer is saved after every frame; the crate format appends the new samples to the file
 and keeps the saved ones file-backed, so memory stays bounded by one frame. ``.usda`` (``--ascii``) is
