@@ -13,16 +13,15 @@ import numpy as np
 import pytest
 
 from warp_sphdem.scene.config import from_dict
-from warp_sphdem.metrics.coupled import ergun_coefficients
-from warp_sphdem.metrics.coupled import ergun_flux
 from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
+from warp_sphdem.solvers.closures import ergun_coefficients, ergun_flux
 
 RHO = 1000.0
 
 
 def ergun_gradient(u, eps, d, rho, nu):
-    """Ergun (1952), textbook form: dP/L = 150 mu (1-eps)^2 U / (eps^3 d^2) + 1.75 rho (1-eps) U^2 / (eps^3 d)."""
+    """Ergun (1952), textbook form, the test's independent reference for the solver's law: dP/L = 150 mu (1-eps)^2 U / (eps^3 d^2) + 1.75 rho (1-eps) U^2 / (eps^3 d)."""
     return 150 * rho * nu * (1 - eps) ** 2 * u / (eps ** 3 * d ** 2) + 1.75 * rho * (1 - eps) * u * u / (eps ** 3 * d)
 
 

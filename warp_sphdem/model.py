@@ -33,6 +33,8 @@ class PhaseModel:
     mass: wp.array  # float, kg
     ids: wp.array  # int32, stable particle id
     fixed: wp.array  # int32, 1 = held in place
+    porosity: np.ndarray  # float64 (host), the nominal porosity of each particle's region (1: clear water)
+    reserve: int = 0  # the last rows: the water supply's reserve (inactive at the start)
 
 
 @dataclass
@@ -64,6 +66,7 @@ def _phase_model(phase: str, host: dict, density: float, device) -> PhaseModel:
         mass=wp.array(_pad(mass.astype(np.float32), m), dtype=float, device=device),
         ids=wp.array(_pad(host["id"], m), dtype=wp.int32, device=device),
         fixed=wp.array(_pad(host["fixed"], m), dtype=wp.int32, device=device),
+        porosity=host["porosity"], reserve=int(host["reserve"]),
     )
 
 

@@ -265,9 +265,8 @@ def fluid_at_soil(
     # F_d / (m_s v_r) (none for a fixed grain). The water's is the continuum one for a grain inside the
     # water; a grain at the water's edge or among a few stray water particles (Shepard sum s < 1) hands its
     # whole drag to the water it sees (reaction_on_fluid normalises by s), a fraction s of a full support's
-    # mass, so that water relaxes 1 / s faster. Without the 1 / s, stray pore water in a flowing dilated
-    # bed by the opening took up to 1e4 m/s^2 from the grains around it, reached 11 m/s within 4 ms and
-    # threw grains at 17 m/s (seed crop with saturated_cohesion_factor = 0, diverged at 0.31 s)
+    # mass, so that water relaxes 1 / s faster: without the 1 / s, stray pore water in a flowing dilated bed
+    # takes the drag of all the grains around it and throws them out of the bed
     rate = e * (1.0 - e) * ks / inertial_coefficient(e) / wp.clamp(s, 0.05, 1.0)
     if fixed_s[i] == 0:
         rate += prm.rho_f * e * ks * vol / ms[i]
@@ -275,7 +274,7 @@ def fluid_at_soil(
         * drag_step_cap(rate, prm.dt)
     # buoyancy on the submerged part only (saturation: 1 inside the water, 0 above it): a grain at the
     # fringe of the water's support sees a few particles of the surface layer, whose least-squares fit is
-    # ill-posed (measured up to 4600 x its weight on dry grains just above the water table at 3 mm)
+    # ill-posed and would throw dry grains above the water table
     buoyancy[i] = -gp * vol * saturation[i]
 
 

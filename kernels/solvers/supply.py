@@ -1,4 +1,4 @@
-"""Groundwater supply along side walls (device code; host side ``warp_sphdem/supply.py``).
+"""Groundwater supply (device code; host side :mod:`warp_sphdem.solvers.supply`).
 
 Water particles retired through the outlet (and any reserve) are the supply's pool: each step (while
 the schedule is on) ``supply_pool`` lists them, and ``supply_fill`` puts one on each site of the supply
@@ -8,8 +8,7 @@ within the rest density eps_s rho_f of the pores around it (eps_s the Shepard-in
 the water there; 1 where there is none), and no water particle lies within ``r_free``. The density test
 is the one the predictor applies to every particle, so a refilled strip is as dense as the saturated bed
 and no denser: the Shepard sum sum_j (m_j / rho_j) W, a partition of unity inside the water however
-tightly it is packed, sees only its edge and let the strips overfill (seed: 676 -> 1,231 particles in
-the 8 mm strips by 0.16 s, a neighbour-list overflow). Both tests read the ISPH grid of the step
+tightly it is packed, sees only its edge and lets the strips overfill. Both tests read the ISPH grid of the step
 (positions at its start). A placed particle starts at rest with P = 0 and counts one more pass through
 ``supply_count``; its mass is unchanged. Fixed launch sequence, no host synchronisation: the step stays
 graph-capturable.

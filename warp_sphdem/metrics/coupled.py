@@ -1,45 +1,11 @@
-"""Metric plugins of the coupled SPH-DEM scenes (``settling-sphere``, ``permeameter``, ``ground-collapse``).
+"""Metric plugins of the coupled SPH-DEM scenes: ``settling`` (settling-sphere: a grain's terminal velocity
+against the solver's own drag law), ``permeameter`` (the flux through a fixed packed bed against Ergun
+1952) and ``ground_collapse`` (the paper's section 5.2: discharged masses, surface settlement, the cavity
+above the outlet and its roof collapses, the water table). Each class's docstring defines its keys.
 
-- ``settling``: grain 0 settling in still water. ``terminal_velocity`` (m/s): its mean downward speed over
-  the terminal window, the frames after t_0 = 3 v_SN / g' (g' = g (1 - rho_f / rho_s), v_SN the
-  Schiller-Naumann value: a quadratic-drag fall is within 0.5 % of terminal after 3 such times) while the
-  grain is more than two kernel radii (4.8 d) above the floor; ``porosity_seen`` the mean over the window
-  of the porosity interpolated at the grain (the one its drag uses); ``terminal_velocity_reference`` the
-  drag law of the solver solved analytically at that porosity (:func:`warp_sphdem.solvers.closures.terminal_velocity`);
-  ``slip_velocity`` the mean |v_f - v_s| at the grain; ``schiller_naumann_velocity`` the unbounded-fluid
-  value; ``velocity_curve`` [[time_s, m/s], ...].
-- ``permeameter``: falling-head permeameter, a fixed bed (fixed soil) of length L under a water column over
-  an open floor. At each instant t of ``metric_times`` (the two entries of :data:`PERMEAMETER_TIMES_FRACTION`
-  of time.end), over +- :data:`PERMEAMETER_WINDOW_S`: the head h_w (water volume above the bed over its
-  cross-section, mean over the window) and the flux q = -dh_w/dt (superficial velocity, m/s: slope of a
-  least-squares line through h_w(t)); the driving gradient G = dP/dz + rho_f g measured in the bed's interior
-  (least-squares P(z) of the water more than one kernel radius from either end, where the interpolated
-  porosity is the bed's: the piezometers of a lab permeameter), mean over the window. ``flux``
-  [[time_s, m/s], ...] is q, ``flux_ergun`` [[time_s, m/s], ...] Ergun (1952) for the bed's nominal porosity
-  (its solid volume over its box) and grain size at the measured G: the test of the bed. Also per instant:
-  ``head_m``, ``gradient_bed_pa_m``, ``gradient_nominal_pa_m`` rho_f g (h_w + L) / L (P = 0 at the open floor)
-  and ``flux_ergun_nominal`` Ergun there (includes entry/exit/outlet losses: not a test of the bed),
-  ``flux_bed_interior`` (the superficial velocity in the interior from the particles, sum (m/rho_f) v_bar/eps
-  over its volume), ``inertial_fraction`` B U / (A + B U) of Ergun at the measured G; ``porosity_bed``,
-  ``porosity_bed_measured`` (mean porosity of the water particles inside the bed, from the coupling).
-- ``ground_collapse``: the box of soil with groundwater over a floor outlet (paper 5.2). Per frame, as
-  [[time_s, value], ...]: ``discharged_soil_kg`` and ``discharged_water_kg`` (mass that left through the
-  outlet, of each phase; with a groundwater supply, ``water.supply``, the water counts each pass of a particle
-  that came back, and ``supplied_water_kg`` is the mass put back along the walls, from the outflow or from
-  the supply's reserve, ``reserve_water_kg``), ``surface_settlement_m`` (drop of the soil surface above the outlet against t = 0: the
-  surface of an x-column of width 2 d_s is its 95th-percentile grain top, averaged over the columns whose
-  centre lies over the opening), ``cavity_width_m``: soil is binned in (x, z) cells of 2 d_s (all y); a
-  cell is void when its grain count is below half the mean count of the cells filled at t = 0, and lies
-  below its column's surface by more than one cell (a roofed hollow, not the open funnel or the air above);
-  the cavity is the 4-connected void region reached from the void cells in the column above the opening
-  (at any height: a hollow over the debris of a fallen roof that plugs the opening counts); its width
-  is the largest horizontal extent of that region in one row (0 while there is none). ``cavity_height_m``
-  the height of the row where it is widest, ``cavity_roof_m`` the top of its highest row (the hollow's
-  ceiling above the floor), ``cavity_area_m2`` its area in the x-z plane; ``water_table_m`` [[time_s, m], ...] the 95th-percentile water
-  height away from the outlet. ``roof_collapses`` [[time_s, roof_before_m, roof_after_m], ...]: the frames at
-  which the ceiling rose by more than one cell (2 d_s) since the frame before, a roof (or a slab of it)
-  falling in; ``roof_collapse_count`` their number (the paper's repeated cycle reads as more than one; the
-  count is at the frame interval's resolution: two falls within one interval read as one).
+Metrics read each frame's own fields, never the live state, so that a resumed run replays its earlier
+frames from ``frames.h5``. The Ergun reference is the solver's own law
+(:func:`warp_sphdem.solvers.closures.ergun_coefficients`).
 """
 
 from __future__ import annotations
@@ -50,9 +16,11 @@ from collections import deque
 import numpy as np
 
 from warp_sphdem.metrics.registry import register
+from warp_sphdem.solvers.closures import (ergun_coefficients, ergun_flux, schiller_naumann_terminal_velocity,
+                                          terminal_velocity)
 
 __all__ = ["Settling", "Permeameter", "GroundCollapse", "cavity_width", "roof_collapses",
-           "PERMEAMETER_TIMES_FRACTION", "ergun_flux", "ergun_coefficients"]
+           "PERMEAMETER_TIMES_FRACTION"]
 
 PERMEAMETER_TIMES_FRACTION = (0.3, 0.8)
 PERMEAMETER_WINDOW_S = 0.1  # +- seconds of the least-squares line through h_w(t) and of the averages of the
@@ -66,11 +34,18 @@ def _series(curve):
 
 @register("settling")
 class Settling:
+    """Grain 0 settling in still water. ``terminal_velocity`` (m/s): its mean downward speed over the terminal
+    window, the frames after t_0 = 3 v_SN / g' (g' = g (1 - rho_f / rho_s), v_SN the Schiller-Naumann value: a
+    quadratic-drag fall is within 0.5 % of terminal after 3 such times) while the grain is more than two
+    kernel radii (4.8 d) above the floor; ``porosity_seen`` the mean over the window of the porosity
+    interpolated at the grain (the one its drag uses); ``terminal_velocity_reference`` the drag law of the
+    solver solved analytically at that porosity (:func:`warp_sphdem.solvers.closures.terminal_velocity`);
+    ``slip_velocity`` the mean |v_f - v_s| at the grain; ``schiller_naumann_velocity`` the unbounded-fluid
+    value; ``velocity_curve`` [[time_s, m/s], ...]."""
+
     needs = ("position", "velocity", "fluid_porosity", "fluid_velocity")
 
     def __init__(self, sim):
-        from warp_sphdem.solvers.closures import schiller_naumann_terminal_velocity
-
         sc = sim.scene
         self.sim = sim
         p = sim.soil
@@ -93,8 +68,6 @@ class Settling:
                           float(np.linalg.norm(u - v))))
 
     def result(self, sim):
-        from warp_sphdem.solvers.closures import terminal_velocity
-
         a = np.asarray(self.rows, dtype=np.float64).reshape(-1, 5)
         out = {"velocity_curve": [[float(t), float(-vz)] for t, vz in a[:, [0, 2]]],
                "schiller_naumann_velocity": float(self.v_sn), "terminal_window_start_s": float(self.t0)}
@@ -114,31 +87,25 @@ class Settling:
         return out
 
 
-def ergun_coefficients(eps: float, d: float, rho: float, nu: float, alpha=150.0, beta=1.75):
-    """(A, B) of Ergun (1952): gradient = A U + B U^2 (Pa/m, U superficial velocity m/s), with
-    A = alpha mu (1-eps)^2 / (eps^3 d^2), B = beta rho (1-eps) / (eps^3 d); the paper's eq. 5-6 times rho_f
-    (eq. 1 in the Darcy velocity, eq. 7 with v_bar = eps v_r)."""
-    a = alpha * rho * nu * (1 - eps) ** 2 / (eps ** 3 * d ** 2)
-    b = beta * rho * (1 - eps) / (eps ** 3 * d)
-    return a, b
-
-
-def ergun_flux(gradient: float, eps: float, d: float, rho: float, nu: float, alpha=150.0, beta=1.75) -> float:
-    """Superficial velocity U (m/s) of Ergun (1952) for a driving gradient (Pa/m):
-    gradient = alpha mu (1-eps)^2 U / (eps^3 d^2) + beta rho (1-eps) U^2 / (eps^3 d)."""
-    a, b = ergun_coefficients(eps, d, rho, nu, alpha, beta)
-    if gradient <= 0.0:
-        return 0.0
-    return 2.0 * gradient / (a + math.sqrt(a * a + 4.0 * b * gradient))  # no cancellation at small B
-
-
 @register("permeameter")
 class Permeameter:
-    """See the module docstring. The comparison is made on the bed itself, as a lab permeameter reads it
-    with piezometers at the sample's ends: the driving gradient is measured in the water inside the bed's
-    interior (at least one kernel radius from either end, where the kernel-interpolated porosity is the
-    bed's), not inferred from the nominal head, which also pays the bed entry/exit, the open-floor outlet
-    and the column's unsteadiness."""
+    """Falling-head permeameter, a fixed bed (fixed soil) of length L under a water column over an open floor. At
+    each instant t of ``metric_times`` (the two entries of :data:`PERMEAMETER_TIMES_FRACTION` of time.end),
+    over +- :data:`PERMEAMETER_WINDOW_S`: the head h_w (water volume above the bed over its cross-section,
+    mean over the window) and the flux q = -dh_w/dt (superficial velocity, m/s: slope of a least-squares line
+    through h_w(t)); the driving gradient G = dP/dz + rho_f g measured in the bed's interior (least-squares
+    P(z) of the water more than one kernel radius from either end, where the interpolated porosity is the
+    bed's: the piezometers of a lab permeameter), mean over the window. ``flux`` [[time_s, m/s], ...] is q,
+    ``flux_ergun`` [[time_s, m/s], ...] Ergun (1952) for the bed's nominal porosity (its solid volume over its
+    box) and grain size at the measured G: the test of the bed. Also per instant: ``head_m``,
+    ``gradient_bed_pa_m``, ``gradient_nominal_pa_m`` rho_f g (h_w + L) / L (P = 0 at the open floor) and
+    ``flux_ergun_nominal`` Ergun there (includes entry/exit/outlet losses: not a test of the bed),
+    ``flux_bed_interior`` (the superficial velocity in the interior from the particles, sum (m/rho_f)
+    v_bar/eps over its volume), ``inertial_fraction`` B U / (A + B U) of Ergun at the measured G;
+    ``porosity_bed``, ``porosity_bed_measured`` (mean porosity of the water particles inside the bed, from the
+    coupling). The comparison is made on the bed itself, as a lab permeameter reads it with piezometers at the
+    sample's ends: the driving gradient is measured in the water inside the bed's interior, not inferred from
+    the nominal head, which also pays the bed entry/exit, the open-floor outlet and the column's unsteadiness."""
 
     needs = ("position", "velocity", "pressure", "porosity")
 
@@ -230,7 +197,7 @@ class Permeameter:
 
 def cavity_width(x: np.ndarray, r: np.ndarray, lo, hi, cell: float, ref_count: float, outlet_lo: float,
                  outlet_hi: float) -> tuple[float, float]:
-    """Width (m) and height (m) of the roofed void above the outlet; see the module docstring."""
+    """Width (m) and height (m) of the roofed void above the outlet; see :class:`GroundCollapse`."""
     s = cavity_shape(x, r, lo, hi, cell, ref_count, outlet_lo, outlet_hi)
     return s["width"], s["height"]
 
@@ -239,7 +206,7 @@ def cavity_shape(x: np.ndarray, r: np.ndarray, lo, hi, cell: float, ref_count: f
                  outlet_hi: float) -> dict:
     """The roofed void above the outlet: ``width`` (m, widest row), ``height`` (m, z of that row),
     ``roof`` (m, top of the highest void row: the hollow's ceiling above the floor) and ``area`` (m^2, of the
-    void region in the x-z plane); see the module docstring."""
+    void region in the x-z plane); see :class:`GroundCollapse`."""
     nx = max(1, int(math.ceil((hi[0] - lo[0]) / cell)))
     nz = max(1, int(math.ceil((hi[2] - lo[2]) / cell)))
     ix = np.clip(((x[:, 0] - lo[0]) / cell).astype(int), 0, nx - 1)
@@ -294,6 +261,26 @@ def roof_collapses(roof_curve, cell: float) -> list:
 
 @register("ground_collapse")
 class GroundCollapse:
+    """The box of soil with groundwater over a floor outlet (paper 5.2). Per frame, as [[time_s, value], ...]:
+    ``discharged_soil_kg`` and ``discharged_water_kg`` (mass that left through the outlet, of each phase; with
+    a groundwater supply, ``water.supply``, the water counts each pass of a particle that came back, and
+    ``supplied_water_kg`` is the mass put back along the walls, from the outflow or from the supply's reserve,
+    ``reserve_water_kg``), ``surface_settlement_m`` (drop of the soil surface above the outlet against t = 0:
+    the surface of an x-column of width 2 d_s is its 95th-percentile grain top, averaged over the columns
+    whose centre lies over the opening), ``cavity_width_m``: soil is binned in (x, z) cells of 2 d_s (all y);
+    a cell is void when its grain count is below half the mean count of the cells filled at t = 0, and lies
+    below its column's surface by more than one cell (a roofed hollow, not the open funnel or the air above);
+    the cavity is the 4-connected void region reached from the void cells in the column above the opening (at
+    any height: a hollow over the debris of a fallen roof that plugs the opening counts); its width is the
+    largest horizontal extent of that region in one row (0 while there is none). ``cavity_height_m`` the
+    height of the row where it is widest, ``cavity_roof_m`` the top of its highest row (the hollow's ceiling
+    above the floor), ``cavity_area_m2`` its area in the x-z plane; ``water_table_m`` [[time_s, m], ...] the
+    95th-percentile water height away from the outlet. ``roof_collapses`` [[time_s, roof_before_m,
+    roof_after_m], ...]: the frames at which the ceiling rose by more than one cell (2 d_s) since the frame
+    before, a roof (or a slab of it) falling in; ``roof_collapse_count`` their number (the paper's repeated
+    cycle reads as more than one; the count is at the frame interval's resolution: two falls within one
+    interval read as one)."""
+
     needs = ("position", "radius", "supply_count")  # supply_count: stored only where water.supply runs
 
     def __init__(self, sim):
@@ -304,8 +291,9 @@ class GroundCollapse:
         self.mw = pw.mass.numpy()[: pw.count].astype(np.float64) if pw is not None else np.zeros(0)
         # the supply's reserve (the last particles; water.supply.reserve) starts out of the box, not discharged
         self.reserve = np.zeros(len(self.mw), bool)
-        if getattr(sim, "supply", None) is not None and sim.supply.n_reserve:
-            self.reserve[len(self.mw) - sim.supply.n_reserve:] = True
+        nr = sim.model.water.reserve if pw is not None else 0
+        if nr:
+            self.reserve[len(self.mw) - nr:] = True
         r = ps.radius.numpy()[: ps.count].astype(np.float64)
         self.cell = 4.0 * float(np.median(r))  # 2 d_s
         o = sc.domain.outlet

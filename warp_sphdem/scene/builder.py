@@ -10,7 +10,7 @@ from warp_sphdem.scene.schema import Region
 
 from warp_sphdem.scene.schema import Scene
 
-__all__ = ["lattice", "fill_region", "porous_box", "build_phase", "water_region_porosity", "reserve_count"]
+__all__ = ["lattice", "fill_region", "porous_box", "build_phase", "reserve_count"]
 
 
 def lattice(lo, hi, spacing: float, packing: str) -> np.ndarray:
@@ -89,19 +89,12 @@ def fill_region(r: Region, spacing: float, rng: np.random.Generator) -> np.ndarr
     return pts
 
 
-def water_region_porosity(scene: Scene) -> np.ndarray:
-    """The nominal porosity of each water particle's region, in build order (the reserve of
-    ``water.supply`` excluded: it follows the regions' particles)."""
-    rng = np.random.default_rng(0)  # counts only: a lattice's size does not depend on its jitter
-    nom = [np.full(len(fill_region(r, scene.water.spacing, rng)), r.porosity) for r in scene.regions
-           if r.phase == "water"]
-    return np.concatenate(nom) if nom else np.ones(0)
-
-
 def build_phase(scene: Scene, phase: str) -> dict:
-    """Positions, velocities, radii and per-particle region attributes of one phase, as numpy arrays."""
+    """Positions, velocities, radii and per-particle region attributes of one phase, as numpy arrays;
+    ``porosity`` the nominal porosity of each particle's region (float64), ``reserve`` the number of
+    ``water.supply`` reserve particles at the end (inactive)."""
     rng = np.random.default_rng(scene.scene.seed + (0 if phase == "soil" else 7919))
-    xs, vs, sat, fixed = [], [], [], []
+    xs, vs, sat, fixed, nom = [], [], [], [], []
     spacing = scene.phase_spacing(phase)
     for r in scene.regions:
         if r.phase != phase:
@@ -111,6 +104,7 @@ def build_phase(scene: Scene, phase: str) -> dict:
         vs.append(np.broadcast_to(np.asarray(r.velocity, dtype=np.float64), p.shape))
         sat.append(np.full(len(p), r.saturation))
         fixed.append(np.full(len(p), 1 if r.fixed else 0))
+        nom.append(np.full(len(p), r.porosity))
     n = sum(len(p) for p in xs)
     x = np.concatenate(xs) if n else np.zeros((0, 3))
     v = np.concatenate(vs) if n else np.zeros((0, 3))
@@ -132,6 +126,7 @@ def build_phase(scene: Scene, phase: str) -> dict:
         radius = np.concatenate([radius, np.full(k, 0.5 * scene.water.spacing)])
         sat.append(np.zeros(k))
         fixed.append(np.zeros(k))
+        nom.append(np.ones(k))
         active = np.concatenate([active, np.zeros(k, np.int32)])
         n += k
     return dict(
@@ -142,6 +137,8 @@ def build_phase(scene: Scene, phase: str) -> dict:
         fixed=(np.concatenate(fixed) if n else np.zeros(0)).astype(np.int32),
         id=np.arange(n, dtype=np.int32),
         active=active,
+        porosity=np.concatenate(nom) if n else np.ones(0),
+        reserve=k,
     )
 
 

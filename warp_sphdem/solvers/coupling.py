@@ -1,49 +1,40 @@
-"""SPH-DEM coupling solver: the interaction-force model of the paper (section 2, 3.1, 3.4) on top of the
-ISPH water solver and the DEM soil solver (device code in :mod:`warp_sphdem.kernels.solvers.coupling`).
+"""SPH-DEM coupling solver: the interaction-force model of the paper (section 2, 3.1, 3.4) between the ISPH
+water and the DEM soil (device code in :mod:`warp_sphdem.kernels.solvers.coupling`, drag law in
+:mod:`warp_sphdem.kernels.solvers.closures`).
 
 One outer step of ``dt`` (device work only, fixed launch sequence, no allocation):
 
-1. neighbours: two :class:`~warp_sphdem.neighbors.NeighborGrid` of their own for the cross-phase queries, one
-   over the soil and one over the water, cell = the SPH support radius 2.4 d (the DEM's grid has
-   contact-sized cells, the ISPH's also holds its wall particles);
-2. porosity eps and solid velocity at each water particle (``porosity``, ``solid_velocity`` water fields);
-   apparent density eps rho_f, C_r(eps) and the porous PPE of eq. 2, 3, 19 are then the ISPH's;
-3. at each grain: Shepard-interpolated intrinsic fluid velocity, porosity and a least-squares pressure
-   gradient; drag (eq. 21) and buoyancy -grad P V_s (eq. 20); saturation from the water around it;
-4. reaction of the drag on the water (``resistance`` gamma of eq. 16), exactly opposite in sum;
-5. soil ``external_force`` = drag + buoyancy; then ``water.step(dt)`` and ``substeps`` soil steps of
-   ``dt / substeps``.
+1. two :class:`~warp_sphdem.neighbors.NeighborGrid` of its own, over the soil and over the water, cell =
+   the SPH support 2.4 d (the DEM's grid has contact-sized cells, the ISPH's also holds wall particles);
+2. porosity eps = 1 - sum_i V_s,i W and solid velocity at each water particle (eq. 4); the apparent
+   density eps rho_f, C_r(eps) (eq. 3) and the porous PPE (eq. 2, 19) are then the ISPH's;
+3. at each grain: the interpolated intrinsic fluid velocity, porosity and pressure gradient; drag (eq.
+   21, Ergun eq. 5-6 / Wen-Yu eq. 8-10) and buoyancy -grad P V_s (eq. 20); saturation from the water;
+4. the drag's reaction on the water (the resistance gamma of eq. 16), exactly opposite in sum;
+5. soil ``external_force`` = drag + buoyancy; ``water.step(dt)``, then ``substeps`` DEM steps.
 
-Frozen over the DEM sub-steps (evaluated once per SPH step from the state at its start): the porosity
-field, the fluid velocity and pressure gradient at each grain and therefore the drag and buoyancy forces
-(``external_force``, N: the drag does not follow the grain's velocity change within the sub-steps), and
-the saturation (which scales cohesion). The water's resistance gamma^n is explicit, as eq. 16 has it, and
-the buoyancy uses the pressure of the previous SPH solve (zero on the very first step).
+Drag, buoyancy and saturation are evaluated once per SPH step and held over the DEM sub-steps; gamma^n is
+explicit as eq. 16 has it, and the buoyancy uses the previous solve's pressure. Time step: the fluid's
+relaxation rate eps K / C_r and a grain's rho_f eps K / ((1 - eps) rho_s), with the linear Ergun K at
+``coupling.porosity_min`` for the smallest grain, stay below 1 / dt (``dt_limit``; ``dt_suggested`` is
+half of it). Where the speed-dependent terms exceed it (a fast jet into the outlet) the kernel caps the
+drag at the value that relaxes v_r in one step, equal and opposite on both phases.
 
-Set-up: the pore water is initialised at rest density (``_initial_pore_water``): each water particle of a
-porous region gets the mass of the pore water of its lattice cell, eps_j rho_f V_cell with the kernel
-porosity eps_j, then any excess of its kernel sum over eps_j rho_f is removed. The builder's lattice is
-uniform for the region's nominal porosity, while a bed's porosity is not (more pore space next to walls);
-without this, wall-adjacent water read as free surface inside the bed (see tests/test_coupling.py).
-
-Time step: the explicit drag is resolved while it relaxes the relative velocity by less than its own value
-per step. With the linear Ergun coefficient K at the porosity floor ``coupling.porosity_min`` for the
-smallest grain, the fluid's rate eps K / C_r and a grain's rate rho_f eps K / ((1 - eps) rho_s) must stay
-below 1 / dt: ``dt_limit`` = 1 / max rate, ``dt_suggested`` = dt_limit / 2. The non-linear (b, Wen-Yu)
-terms grow with speed (a fast jet into the outlet); where a grain's combined rate exceeds 1 / dt the
-kernel caps its drag at the value that relaxes v_r in one step (``kernels.coupling.drag_step_cap``),
-equal and opposite on both phases: stable, and exact wherever the drag is resolved.
+Set-up refits the pore water's masses to the bed (``_initial_pore_water``): the builder's lattice is
+uniform at a region's nominal porosity, a packed bed is not (more pore space next to walls), and water
+read below eps rho_f there would be taken for a free surface inside the bed.
 """
 
 from __future__ import annotations
 
-
 import numpy as np
 import warp as wp
 
-from warp_sphdem.neighbors import NeighborGrid
 from warp_sphdem.kernels.solvers import coupling as ck
+from warp_sphdem.neighbors import NeighborGrid
+from warp_sphdem.scene.config import SceneError
 from warp_sphdem.solvers.base import Solver
+from warp_sphdem.solvers.closures import ergun_per_solid, inertial_coefficient
 
 __all__ = ["CouplingSolver", "SATURATION_SHEPARD_RANGE"]
 
@@ -56,8 +47,6 @@ class CouplingSolver(Solver):
     """Owns the order of the coupled step; see the module docstring. ``CouplingSolver(model, state, control, soil, water)``."""
 
     def __init__(self, model, state, control, soil_solver, water_solver):
-        from warp_sphdem.scene.config import SceneError
-
         if soil_solver is None or water_solver is None or "dem" not in model.parts:
             raise SceneError(f"{model.scene.scene.name}: modules.coupling: needs DEM soil and SPH water particles")
         self.scene = sc = model.scene
@@ -99,30 +88,28 @@ class CouplingSolver(Solver):
         self.eps_min = float(cp.porosity_min)
         r = ps.radius.numpy()[: ps.count] if ps.count else np.array([0.5 * sc.soil.diameter])
         self.d_min = float(2.0 * r.min())
+        self.rates = self._rates()
         self._nw = nw
+        wm = model.water
+        self.nominal_porosity = wm.porosity[: wm.count - wm.reserve]  # the regions' particles, not the reserve
         self.update_porosity()
         if self.pw.count and self.ps.count:
             self._initial_pore_water()
             self.update_porosity()
 
     def _initial_pore_water(self):
-        """Water particles of a porous region (``porosity < 1``) carry the pore water of their lattice cell:
-        m_j = eps_j rho_f V_cell with eps_j the kernel porosity at set-up, i.e. m_j x eps_j / eps_region.
+        """Water particles of a porous region (nominal porosity < 1) carry the pore water of their lattice
+        cell: m_j = eps_j rho_f V_cell with eps_j the kernel porosity at set-up, i.e. m_j x eps_j / eps_region.
 
-        The builder places them on a uniform lattice for the region's nominal porosity, but the bed's
-        porosity is not uniform: within ~d of a wall a packing holds up to twice the bulk pore space
-        (measured at 3 mm hcp: eps 0.53 at the wall-adjacent water particles against 0.34 inside). With the
-        nominal mass those particles read rho / (eps rho_f) ~ 0.6-0.9, which the number-density criterion
-        takes for a free surface: Dirichlet P = 0 rows along every wall inside the saturated bed, a pressure
-        sink that drove ~1 m/s of spurious flow into the walls and blew the seed run up within 0.03 s even
-        with the grains fixed and the outlet closed. The fitted masses travel with a checkpoint
-        (``state_arrays``), since the bed they were fitted to (after any pre-settle) has moved since."""
-        from warp_sphdem.scene.builder import water_region_porosity
-
+        Within ~d of a wall a packing holds up to twice the bulk pore space; with the nominal mass the water
+        there reads rho / (eps rho_f) well below 1, which the number-density criterion takes for a free
+        surface: P = 0 rows along every wall inside the saturated bed, a pressure sink that drives flow into
+        the walls. The fitted masses travel with a checkpoint (``state_arrays``), since the bed they were
+        fitted to (after any pre-settle) moves."""
         sc = self.scene
-        nom = water_region_porosity(sc)
-        n = len(nom)  # the regions' particles; any after them are the supply's reserve (inactive, not fitted)
-        if n > self.pw.count or not np.any(nom < 1.0):
+        nom = self.nominal_porosity
+        n = len(nom)  # the reserve of the supply follows: inactive, not fitted
+        if not np.any(nom < 1.0):
             return
         eps = self.pw.fields["porosity"].numpy()[:n].astype(np.float64)
         m = self.pw.mass.numpy()[:n].astype(np.float64)
@@ -132,10 +119,10 @@ class CouplingSolver(Solver):
         full[:n] = m.astype(np.float32)
         self.pw.mass.assign(full)
         # then at rest density: the kernel sum of the porous lattice (spacing d / eps^(1/3), kernel of d)
-        # reads a few % above eps rho_f (measured 6 % at 3 mm, 10-16 % next to walls), which eq. 19's
-        # relaxation pushes out through the water table as spurious seepage (6 mm rise in 0.03 s). Only an
-        # excess is removed (a cut support at the free surface or the open outlet reads low, as in
-        # kernels.ppe.density_error); a few Jacobi passes, since the sum depends on the neighbours' masses.
+        # reads a few % above eps rho_f, more next to walls, which eq. 19's relaxation would push out through
+        # the water table as spurious seepage. Only an excess is removed (a cut support at the free surface
+        # or the open outlet reads low, as in kernels.ppe.density_error); a few Jacobi passes, since the sum
+        # depends on the neighbours' masses.
         rho_f = float(sc.water.density)
         for _ in range(3):
             self.water.stage_neighbors()
@@ -148,17 +135,20 @@ class CouplingSolver(Solver):
 
     # ---- time step ------------------------------------------------------------------------------------
     def _rates(self):
+        """Relaxation rates (1/s) of v_r by the linear Ergun drag at the porosity floor, smallest grain: the
+        water's and a grain's (evaluated on the CPU whatever the device, so every device steps alike)."""
         sc = self.scene
         e = self.eps_min
-        a_s = sc.coupling.ergun_alpha * sc.water.kinematic_viscosity * (1.0 - e) / (e ** 3 * self.d_min ** 2)
-        k = (1.0 - e) * a_s * e  # linear Ergun K (1/s) at eps_min, cf. kernels.closures
-        c_r = 1.0 + 0.34 * (1.0 - e) / e
+        a_s, _ = ergun_per_solid(e, nu=sc.water.kinematic_viscosity, d=self.d_min, alpha_c=sc.coupling.ergun_alpha,
+                                 beta_c=sc.coupling.ergun_beta)
+        k = (1.0 - e) * float(a_s) * e  # linear Ergun K (1/s)
+        c_r = float(inertial_coefficient(e))
         fluid = e * k / c_r
         grain = sc.water.density * e * k / ((1.0 - e) * sc.soil.density)
         return fluid, grain
 
     def dt_limit(self) -> float:
-        fluid, grain = self._rates()
+        fluid, grain = self.rates
         rate = max(fluid, grain)
         return 1.0 / rate if rate > 0 else float("inf")
 
@@ -166,7 +156,7 @@ class CouplingSolver(Solver):
         return 0.5 * self.dt_limit()
 
     def limit_reason(self) -> str:
-        fluid, grain = self._rates()
+        fluid, grain = self.rates
         who = "water" if fluid >= grain else "grain"
         return (f"explicit drag: dt <= 1 / ({who} relaxation rate {max(fluid, grain):.3g} 1/s) with the linear "
                 f"Ergun term at coupling.porosity_min = {self.eps_min:g}, d = {self.d_min:.3g} m")
@@ -209,8 +199,8 @@ class CouplingSolver(Solver):
     def step(self, dt: float, substeps: int = 1):
         self.prm.dt = float(dt)
         self.update_porosity()
-        # in sequence: a second stream for the water step beside the sub-steps failed graph capture on an
-        # H100 (CUDA error 904, unjoined work when the DEM's wp.capture_if pauses the capture; bench/NOTES.md)
+        # in sequence on one stream: the DEM sub-steps' wp.capture_if pauses a graph capture, which work on a
+        # second stream would leave unjoined
         self.water.step(dt)
         self.soil.substeps(dt, substeps)
 

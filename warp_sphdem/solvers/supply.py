@@ -1,38 +1,28 @@
-"""Groundwater supply along side walls or from below (scene table ``water.supply``; device code
-``kernels/supply.py``).
+"""Groundwater supply (scene table ``water.supply``; device code :mod:`warp_sphdem.kernels.solvers.supply`).
 
 In the scene's box the groundwater drains through the outlet and the water table falls. Around a real
-broken sewer, or in the model tests the paper's section 5 follows, water keeps coming: from the aquifer
-around the pipe, or from the repeated water supply of the tests (Kuwano group, Proc. 18th ICSMGE Paris
-2013, TC204: a chamber of the paper's 300 x 200 x 50 mm, about 100 cc supplied a cycle, repeated until the
-cavity reached the surface; Sato & Kuwano 2009, Seisan Kenkyu 61(4): inflow and outflow through the
-breakage). ``water.supply`` models that as a constant head along chosen side walls: in strips of
-``width`` along them, every site of a lattice up to ``level`` that has run dry gets a water particle back.
+broken sewer, and in the model tests the paper's section 5 follows, water keeps coming: from the aquifer
+around the pipe, or the repeated supply of the tests (Kuwano group, Proc. 18th ICSMGE Paris 2013, TC204:
+a 300 x 200 x 50 mm chamber, about 100 cc a cycle until the cavity reached the surface; Sato & Kuwano
+2009, Seisan Kenkyu 61(4): inflow and outflow through the breakage).
 
-The particles are those that left through the outlet (the reservoir is the retired water) and, with
-``reserve`` (m^3), a reserve of inactive particles made at set-up beyond the regions' (each with the
-median mass of the fitted pore water), which lets the level rise above the initial water table. The
-particle count stays fixed and so does the water's total mass (in the box, retired, in reserve). Sites: a
-lattice at the pore water's own spacing, that of the water regions' lattice d / porosity^(1/3) (3.9 mm
-for 3 mm particles in a bed of porosity 0.45), offset half a spacing from
-the walls and the floor. A site gets a particle when the apparent density there, the particle counted,
-stays within the rest density of the pores (the predictor's own test, ``kernels/supply.py``) and no water
-particle lies within 0.35 spacings of it: water that drained from below the level is replaced, water
-that stands is left alone, and a particle placed above a lower water table seeps down through the soil
-as rain would.
-Runs once per outer step after the outlet retires particles, on the ISPH grid of that step.
+Along side walls (``walls``): a constant head. In strips of ``width`` along them, every site of a lattice
+up to ``level`` that has run dry gets a water particle back. The sites lie at the pore water's own spacing
+d / porosity^(1/3) (the water regions' median), offset half a spacing from the walls and the floor.
+``region = "box"``: the groundwater rising and falling through the breakage: sites over the whole
+footprint on a cubic lattice at the clear-water spacing d (a flooded cavity refills to rho_f), each site's
+porosity from the grains (a dry bed refills to eps rho_f); ``rise`` lets the level climb from the floor in
+each on-window, ``close_outlet`` shuts the outlet while the supply is on. Neighbouring sites would each pass
+the density test without the others and overfill together, so they take turns: eight colours by the
+parities of their lattice indices, one a step, sites of one colour two spacings apart.
 
-``region = "box"``: the groundwater rising and falling through the breakage, as Sato & Kuwano (2009) and
-the ICSMGE 2013 tests' "Opening" supply point cycle it: sites over the whole footprint; with ``rise`` the
-supplied level climbs from the floor at ``rise`` m/s in each on-window (the table comes up from below and
-the sand above it stays unsaturated until it arrives); with ``close_outlet`` the floor outlet is shut while
-the supply is on (``kernels/supply.py``'s ``supply_gate``) and opens between windows, when the water
-drains through it with what it carries. The sites lie on a cubic lattice at the clear-water spacing d, so
-a flooded cavity refills to rho_f, and each site's porosity comes from the grains (``site_porosity``, the
-coupling's own interpolation), so a dry bed refills to eps rho_f: with no water near a site the water's
-porosity is unknown there. Neighbouring sites (one spacing apart) would each pass the density test on the
-count without the others and overfill together, so the sites take turns: eight colours by the parities of
-their lattice indices, one colour a step, sites of one colour two spacings apart.
+A site gets a particle when the apparent density there, the particle counted, stays within the rest density
+of the pores (the predictor's own test) and no water particle lies within ``SITE_FREE_RADIUS`` spacings:
+drained water is replaced, standing water left alone, and a particle placed above a lower water table seeps
+down as rain would. The particles are those that left through the outlet and, with ``reserve`` (m^3), a
+reserve of inactive particles made at set-up after the regions' (``PhaseModel.reserve``), each with the
+median mass of the fitted pore water: the particle count and the water's total mass stay fixed. Runs once
+per outer step after the outlet retires particles, on the ISPH grid of that step.
 """
 
 from __future__ import annotations
@@ -40,21 +30,17 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from warp_sphdem.scene.builder import reserve_count
-
-from warp_sphdem.scene.builder import water_region_porosity
 from warp_sphdem.kernels.solvers import supply as sk
 from warp_sphdem.state import Particles
 
 __all__ = ["WaterSupply", "SITE_FREE_RADIUS", "SITE_FILL_MAX"]
 
 # x the site spacing: a water particle nearer than this occupies the site. The water does not sit on the
-# sites' lattice: at a random point of a saturated pore lattice the nearest particle is 0.43 spacings away
-# on average (seed, 3 mm), so half a spacing would block most sites of a drained strip (measured: the
-# supply then fell behind the outflow and the strip's water table sank below the level)
+# sites' lattice (the nearest particle of a saturated pore lattice lies about 0.4 spacings from a random
+# point), so half a spacing would block most sites of a drained strip and the supply fall behind the outflow
 SITE_FREE_RADIUS = 0.35
 # a particle is placed where the density with it counted stays within the rest density of the pores
-# (kernels/supply.py): the strips refill to the saturated bed's packing, not beyond
+# (kernels.solvers.supply): the strips refill to the saturated bed's packing, not beyond
 SITE_FILL_MAX = 1.0
 
 
@@ -99,11 +85,11 @@ def supply_sites(domain, supply, spacing: float) -> np.ndarray:
     return pts.astype(np.float32)
 
 
-def lattice_spacing(scene) -> float:
-    """The water regions' own lattice spacing (m), d / porosity^(1/3), the median over their particles: the
-    scene's, not the state's, so that a resumed run lays out the same sites."""
-    d = float(scene.water.spacing)
-    nom = water_region_porosity(scene)
+def lattice_spacing(spacing: float, nominal_porosity: np.ndarray) -> float:
+    """The water regions' own lattice spacing (m), d / porosity^(1/3), the median over their particles'
+    nominal porosities (the model's, not the state's, so that a resumed run lays out the same sites)."""
+    d = float(spacing)
+    nom = nominal_porosity
     return float(np.median(d / nom ** (1.0 / 3.0))) if len(nom) else d
 
 
@@ -121,7 +107,7 @@ class WaterSupply:
         self.boundary = model.boundary
         self.device = dev = pw.device
         n = pw.count
-        self.n_reserve = nr = reserve_count(sc)
+        self.n_reserve = nr = model.water.reserve
         nb = n - nr  # the regions' particles; the reserve follows them
         self.nb = nb
         self.coupling = coupling
@@ -132,7 +118,7 @@ class WaterSupply:
             self.spacing = float(sc.water.spacing)
             self.sites, colour = box_sites(sc.domain, su.level, self.spacing)
         else:
-            self.spacing = lattice_spacing(sc)
+            self.spacing = lattice_spacing(sc.water.spacing, model.water.porosity[:nb])
             self.sites = supply_sites(sc.domain, su, self.spacing)
             colour = np.zeros(len(self.sites), np.int32)
         mass = pw.mass.numpy()
@@ -182,7 +168,7 @@ class WaterSupply:
             self.outlet_open.assign(np.array([0], dtype=np.int32))
 
     def on(self, t: float) -> bool:
-        """Host copy of ``kernels/supply.py``'s ``supply_on``."""
+        """Host copy of ``kernels.solvers.supply.supply_on``."""
         prm = self.prm
         if t < prm.start:
             return False
