@@ -21,7 +21,8 @@ RHO = 1000.0
 
 
 def ergun_gradient(u, eps, d, rho, nu):
-    """Ergun (1952), textbook form, the test's independent reference for the solver's law: dP/L = 150 mu (1-eps)^2 U / (eps^3 d^2) + 1.75 rho (1-eps) U^2 / (eps^3 d)."""
+    """Ergun (1952), textbook form (the independent reference for the solver's law):
+    dP/L = 150 mu (1-eps)^2 U / (eps^3 d^2) + 1.75 rho (1-eps) U^2 / (eps^3 d)."""
     return 150 * rho * nu * (1 - eps) ** 2 * u / (eps ** 3 * d ** 2) + 1.75 * rho * (1 - eps) * u * u / (eps ** 3 * d)
 
 

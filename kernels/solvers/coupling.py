@@ -2,48 +2,36 @@
 
 One coupling pass per SPH step, in three kernels (each reads only what the previous completed):
 
-1. ``porosity_at_fluid``: porosity eps_j = 1 - sum_i V_s,i W(r_ij) at each water particle j (solid volume
-   fraction by kernel interpolation over soil particles i, clamped to [eps_min, 1]) and the local solid
-   velocity (volume-weighted Shepard average). Near a solid wall of the box the kernel support is cut; the
-   sum is completed with the mirror images of the grains across each wall within reach (the query point
-   is reflected instead of the grains: same distances), so a packed bed keeps its porosity up to the wall.
-   No mirror over the floor outlet, which is open.
-2. ``fluid_at_soil``: at each soil particle i, the Shepard weights w_ij = V_j W(r_ij) over water particles
-   (V_j = m_j / (eps_j rho_f), the bulk volume a water particle stands for), the interpolated intrinsic
-   fluid velocity v_f = v_bar / eps and porosity, and the pressure gradient by a kernel-weighted linear
-   least-squares fit of P (exact for a linear field even where the support is cut by the free surface or
-   a wall; falls back to the Shepard-normalised difference gradient where the fit is singular); from them
-   the drag (eq. 21, closure in :mod:`closures`) and the buoyancy -grad P V_s (eq. 20) on the submerged
-   fraction (times the saturation below: 0 above the water table, 1 below it). Also the
-   particle's saturation from the Shepard sum S_i = sum_j w_ij (1 inside the water, 0.5 at its surface,
-   0 above it): saturation = clamp((S_i - s_0) / (s_1 - s_0), 0, 1).
-3. ``reaction_on_fluid``: each water particle j takes back f_j = -sum_i F_d,i w_ij / S_i. Because
-   sum_j w_ij / S_i = 1 for every soil particle, the forces on water and soil are exactly opposite
-   (action and reaction) up to round-off, however the particles are arranged. The fluid's resistance
-   field (per unit mass, subtracted in the predictor eq. 16) is gamma_j = -f_j / m_j; in a uniform bed it
-   equals the continuum gamma = K v_r of eq. 7.
+1. ``porosity_at_fluid``: eps_j = 1 - sum_i V_s,i W(r_ij) at each water particle j (the solid volume
+   fraction by kernel interpolation over the grains i, clamped to [eps_min, 1]) and the solid velocity
+   (volume-weighted Shepard average). Near a solid wall the sum is completed with the grains' mirror
+   images (the query point is reflected instead: same distances), so a packed bed keeps its porosity up
+   to the wall; none across the floor outlet, which is open.
+2. ``fluid_at_soil``: at each grain i, Shepard weights w_ij = V_j W(r_ij) over the water (V_j = m_j /
+   (eps_j rho_f), the bulk volume a water particle stands for): the intrinsic fluid velocity v_f = v_bar /
+   eps, the porosity, and grad P by a kernel-weighted least-squares fit; then the drag (eq. 21, closures
+   in :mod:`~warp_sphdem.kernels.solvers.closures`) and the buoyancy -grad P V_s (eq. 20) times the
+   saturation, clamp((S_i - s_0) / (s_1 - s_0), 0, 1) of the Shepard sum S_i = sum_j w_ij (1 inside the
+   water, 1/2 at its surface, 0 above it).
+3. ``reaction_on_fluid``: each water particle takes back f_j = -sum_i F_d,i w_ij / S_i. Since
+   sum_j w_ij / S_i = 1 for every grain, the forces on water and soil are exactly opposite however the
+   particles are arranged; the resistance of eq. 16 is gamma_j = -f_j / m_j, in a uniform bed the
+   continuum gamma = K v_r of eq. 7.
 
-Buoyancy is the fluid pressure acting on the grain's volume; in the unified equation the fluid side of it
-is already carried by the porosity (the fluid feels -grad P on its volume fraction only), so it has no
-separate reaction: fluid and grains together feel -grad P per bulk volume.
+The buoyancy has no separate reaction: in the unified equation the fluid feels -grad P on its volume
+fraction only (the porosity carries it), so fluid and grains together feel -grad P per bulk volume.
 """
 
 import warp as wp
 
 from warp_sphdem.kernels import GRID_LOOP_MAX_UNROLL
+from warp_sphdem.kernels.guard import Boundary, face_open, in_outlet
+from warp_sphdem.kernels.neighbors import Grid, grid_cell, grid_row_range
+from warp_sphdem.kernels.solvers.closures import drag_coefficient_per_solid, inertial_coefficient, particle_drag
+from warp_sphdem.kernels.solvers.isph.kernel import bspline_w, grad_w
 
 # forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
 wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
-
-from warp_sphdem.kernels.solvers.closures import drag_coefficient_per_solid
-
-from warp_sphdem.kernels.solvers.closures import inertial_coefficient
-
-from warp_sphdem.kernels.solvers.closures import particle_drag
-from warp_sphdem.kernels.guard import Boundary, face_open, in_outlet
-from warp_sphdem.kernels.neighbors import Grid, grid_cell, grid_row_range
-from warp_sphdem.kernels.solvers.isph.kernel import bspline_w
-from warp_sphdem.kernels.solvers.isph.kernel import grad_w
 
 
 @wp.func
@@ -169,6 +157,43 @@ def drag_step_cap(rate: float, dt: float):
     return 1.0 / x
 
 
+@wp.func
+def pressure_gradient(mm: wp.mat44, mb: wp.vec4, gd: wp.vec3, gsum: wp.vec3, p0: float, s: float, inv_h: float):
+    """grad P (Pa/m) at a grain from the water's sums: the kernel-weighted linear least-squares fit
+    P(x) ~ a + G . (x - x_i) (normal equations ``mm`` a = ``mb`` in the basis [1, (x - x_i)/h]), exact for a
+    linear field even where the support is cut; where the fit is singular, the difference form about the
+    Shepard pressure p0 / s (zero for uniform P), normalised by the kernel sum s so that a half-covered
+    grain sees the gradient, not half of it."""
+    gp = wp.vec3(0.0, 0.0, 0.0)
+    # the fit is well posed when the weighted point cloud spans 3-D; det(M) of a full support is
+    # ~ s (m2 s)^3 with m2 ~ 0.3, a cut support keeps a fraction of it
+    det = wp.determinant(mm)
+    if det > 1.0e-4 * s * s * s * s:
+        sol = wp.inverse(mm) * mb
+        gp = wp.vec3(sol[1], sol[2], sol[3]) * inv_h
+    else:
+        gp = (gd - (p0 / s) * gsum) / s
+    return gp
+
+
+@wp.func
+def grain_drag(prm: DragParams, e: float, s: float, vr: wp.vec3, ri: float, vol: float, mass: float, fixed: int):
+    """Drag (N, eq. 21) on a grain of radius ri at porosity e, relative velocity vr = v_f - v_s, capped where
+    the explicit exchange would overshoot within ``prm.dt`` (:func:`drag_step_cap`)."""
+    ks = drag_coefficient_per_solid(e, wp.length(vr), prm.nu, 2.0 * ri, prm.alpha_c, prm.beta_c, prm.eps_switch)
+    # relaxation rates of v_r: the water's, eps K / C_r (eq. 16, K = (1 - eps) K_s), and the grain's,
+    # F_d / (m_s v_r) (none for a fixed grain). The water's is the continuum one for a grain inside the
+    # water; a grain at the water's edge or among a few stray water particles (Shepard sum s < 1) hands its
+    # whole drag to the water it sees (reaction_on_fluid normalises by s), a fraction s of a full support's
+    # mass, so that water relaxes 1 / s faster: without the 1 / s, stray pore water in a flowing dilated bed
+    # takes the drag of all the grains around it and throws them out of the bed
+    rate = e * (1.0 - e) * ks / inertial_coefficient(e) / wp.clamp(s, 0.05, 1.0)
+    if fixed == 0:
+        rate += prm.rho_f * e * ks * vol / mass
+    return particle_drag(e, vr, prm.nu, prm.rho_f, 2.0 * ri, vol, prm.alpha_c, prm.beta_c, prm.eps_switch) \
+        * drag_step_cap(rate, prm.dt)
+
+
 @wp.kernel
 def fluid_at_soil(
     water_grid: Grid,
@@ -246,32 +271,10 @@ def fluid_at_soil(
     e = wp.clamp(e / s, prm.eps_min, 1.0)
     eps_s[i] = e
     u_s[i] = u
-    # difference form about the Shepard pressure (zero for uniform P), normalised by the kernel sum so a
-    # half-covered grain sees the gradient, not half of it
-    gp = wp.vec3(0.0, 0.0, 0.0)
-    # the least-squares fit is well posed when the weighted point cloud spans 3-D; det(M) of a full
-    # support is ~ s (m2 s)^3 with m2 ~ 0.3, a cut support keeps a fraction of it
-    det = wp.determinant(mm)
-    if det > 1.0e-4 * s * s * s * s:
-        sol = wp.inverse(mm) * mb
-        gp = wp.vec3(sol[1], sol[2], sol[3]) * inv_h
-    else:
-        gp = (gd - (p0 / s) * gsum) / s
+    gp = pressure_gradient(mm, mb, gd, gsum, p0, s, inv_h)
     ri = rs[i]
     vol = sphere_volume(ri)
-    vr = u - vs[i]
-    ks = drag_coefficient_per_solid(e, wp.length(vr), prm.nu, 2.0 * ri, prm.alpha_c, prm.beta_c, prm.eps_switch)
-    # relaxation rates of v_r: the water's, eps K / C_r (eq. 16, K = (1 - eps) K_s), and the grain's,
-    # F_d / (m_s v_r) (none for a fixed grain). The water's is the continuum one for a grain inside the
-    # water; a grain at the water's edge or among a few stray water particles (Shepard sum s < 1) hands its
-    # whole drag to the water it sees (reaction_on_fluid normalises by s), a fraction s of a full support's
-    # mass, so that water relaxes 1 / s faster: without the 1 / s, stray pore water in a flowing dilated bed
-    # takes the drag of all the grains around it and throws them out of the bed
-    rate = e * (1.0 - e) * ks / inertial_coefficient(e) / wp.clamp(s, 0.05, 1.0)
-    if fixed_s[i] == 0:
-        rate += prm.rho_f * e * ks * vol / ms[i]
-    drag[i] = particle_drag(e, vr, prm.nu, prm.rho_f, 2.0 * ri, vol, prm.alpha_c, prm.beta_c, prm.eps_switch) \
-        * drag_step_cap(rate, prm.dt)
+    drag[i] = grain_drag(prm, e, s, u - vs[i], ri, vol, ms[i], fixed_s[i])
     # buoyancy on the submerged part only (saturation: 1 inside the water, 0 above it): a grain at the
     # fringe of the water's support sees a few particles of the surface layer, whose least-squares fit is
     # ill-posed and would throw dry grains above the water table

@@ -6,7 +6,7 @@ One outer step of ``dt`` (device work only, fixed launch sequence, no allocation
 
 1. two :class:`~warp_sphdem.neighbors.NeighborGrid` of its own, over the soil and over the water, cell =
    the SPH support 2.4 d (the DEM's grid has contact-sized cells, the ISPH's also holds wall particles);
-2. porosity eps = 1 - sum_i V_s,i W and solid velocity at each water particle (eq. 4); the apparent
+2. porosity eps = 1 - sum_i V_s,i W and solid velocity at each water particle (kernel sums); the apparent
    density eps rho_f, C_r(eps) (eq. 3) and the porous PPE (eq. 2, 19) are then the ISPH's;
 3. at each grain: the interpolated intrinsic fluid velocity, porosity and pressure gradient; drag (eq.
    21, Ergun eq. 5-6 / Wen-Yu eq. 8-10) and buoyancy -grad P V_s (eq. 20); saturation from the water;
