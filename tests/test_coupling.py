@@ -172,21 +172,17 @@ def test_porous_hydrostatic_tank():
     np.testing.assert_allclose(p[bed], RHO_F * G * (top - x[bed, 2]), rtol=0.08)
     u = math.sqrt(2.0 * G * H)
     assert np.abs(v).max() < 0.03 * u
-    # no seepage beyond the start-up transient: the density relaxation (eq. 19) lifts the column by ~0.5 mm
-    # over these steps while the interface between the porous and the clear lattice settles (measured mean
-    # Darcy v_z in the bed 3 mm/s, 0.4 % of sqrt(2 g H))
+    # no seepage beyond the start-up transient: the density relaxation (eq. 19) lifts the column a little
+    # over these steps while the interface between the porous and the clear lattice settles
     assert abs(v[bed, 2].mean()) < 0.01 * u
 
 
 def test_pore_water_at_rest_in_a_bed_with_wall_gaps():
     # a fixed bed held 1.5 mm off the side walls (grains 3 mm from them instead of touching): the pore space
-    # next to the walls is larger than the bulk's, as in any packing against a wall (and in the seed's hcp
-    # fill). The porous water lattice is uniform for the nominal porosity, so each water particle is given
-    # the pore water of its cell at set-up (CouplingSolver._initial_pore_water). Then no water particle
-    # inside the bed reads as free surface and the saturated bed stays at rest at hydrostatic pressure.
-    # Measured without it: 56 of 128 inner particles flagged free surface (Dirichlet P = 0) after 10 steps,
-    # 0.07-0.2 m/s of flow into the walls, pressure off by up to 360 Pa (hydrostatic at the floor: 127 Pa);
-    # with it: none flagged, 0.03 m/s, 1.6 Pa.
+    # next to the walls is larger than the bulk's, as in any packing against a wall (and in an hcp fill).
+    # The porous water lattice is uniform for the nominal porosity, so each water particle is given the pore
+    # water of its cell at set-up (CouplingSolver._initial_pore_water). Then no water particle inside the
+    # bed reads as free surface and the saturated bed stays at rest at hydrostatic pressure.
     L, Hb, gap = 0.03, 0.015, 0.0015
     sim = make([{"phase": "soil", "shape": "box", "lo": [gap, gap, 0], "hi": [L - gap, L - gap, Hb], "fixed": True},
                 {"phase": "water", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, Hb], "porosity": 0.4764}],
@@ -217,11 +213,10 @@ def test_pore_water_at_rest_in_a_bed_with_wall_gaps():
 
 def test_dry_presettle_then_flood_stays_at_rest():
     # soil.settle_time: a loose fill (hcp at 1.11 d, sizes +-10 %) is deposited dry on the closed floor,
-    # brought to rest, and only then given its pore water (at rest density in the settled bed). Measured on
-    # this box: with settle_time = 0 the flooded loose fill compacts under water in the first steps and
-    # squeezes its pore water (8.5 kPa at 0.02 s, water at 53 m/s by 0.04 s: the seed's failure, issue 6);
-    # with 0.15 s of pre-settle the water stays at rest at hydrostatic pressure (max 91 Pa for 118 Pa of
-    # column: the floor layer's kernel sum is cut), grains below 0.03 m/s.
+    # brought to rest, and only then given its pore water (at rest density in the settled bed). With
+    # settle_time = 0 the flooded loose fill would compact under water in the first steps and squeeze its
+    # pore water out; pre-settled, the water stays at rest at hydrostatic pressure (the floor layer's kernel
+    # sum is cut, so the floor reads a little below the column's weight).
     L, Hw = 0.03, 0.012
     sim = make([{"phase": "soil", "shape": "box", "lo": [0, 0, 0], "hi": [L, L, 0.03], "packing": "hcp",
                  "spacing": 1.11 * D},
@@ -242,11 +237,9 @@ def test_dry_presettle_then_flood_stays_at_rest():
 
 def test_pore_water_of_a_static_settled_bed_stays_quiet():
     # a settled 3 mm bed (dry pre-settle, grains then fixed) holding 4 cm of water, closed floor, in a 2 cm
-    # column (walls and corners dominate): nothing should move. Measured over 2 x 50 steps: eq. 13 (the
-    # ground-collapse setting) with the corrector's wall safeguard: rms 11 -> 7 mm/s, decaying; the
-    # Bonet-Lok corrected gradient: 38 -> 40 mm/s and growing (48 mm/s at 200 steps); without the
-    # safeguard water particles walked out of the box through the floor at the corners with either (the
-    # 'outside' trips of the seed run)
+    # column (walls and corners dominate): nothing should move. With eq. 13's gradient (the ground-collapse
+    # setting) and the corrector's wall safeguard the water's rms speed decays; without the safeguard water
+    # particles would walk out of the box through the floor at the corners
     w = 0.02
     sim = make([{"phase": "soil", "shape": "box", "lo": [0, 0, 0], "hi": [w, w, 0.06], "packing": "hcp",
                  "spacing": 1.11 * D},
@@ -277,7 +270,7 @@ def test_stray_water_is_not_flung_by_the_grains_around_it():
     # one water particle among 8 grains moving at 3 m/s (a stray pore-water particle in a flowing, dilated
     # bed by the opening): the explicit drag may at most bring the water to the grains' velocity in one step.
     # With the continuum water relaxation rate in the drag cap (no 1 / Shepard sum) the reaction of all 8
-    # grains landed on this one particle: 12.7 m/s after one step (measured), the blow-up of the seed crop
+    # grains would land on this one particle and fling it far beyond the grains' speed
     c = np.array([0.015, 0.015, 0.015])
     corners = [(c + 0.6 * D * np.array([sx, sy, sz])).tolist() for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
     data = {"scene": {"name": "stray"}, "modules": {"gravity": False, "dem": True, "sph": True, "coupling": True},
@@ -345,7 +338,8 @@ def test_cavity_over_a_plugged_opening_is_measured():
 def test_roof_collapses_counts_each_rise_of_the_ceiling():
     """The repeated cycle of paper 5.2 (a roof falls in, the hollow re-arches higher, falls again) reads as
     one entry per rise of the ceiling by more than a cell; the hollow opening (0 -> first roof) and the
-    one-cell flicker of the metric are not collapses. Series: session 14's seed at kappa 4 and 7 (6 mm cells)."""
+    one-cell flicker of the metric are not collapses. Series: roof heights of the seed scene at kappa 4 and 7
+    (6 mm cells)."""
     from warp_sphdem.metrics.coupled import roof_collapses
 
     cell = 0.006
@@ -357,7 +351,7 @@ def test_roof_collapses_counts_each_rise_of_the_ceiling():
 
 
 def test_wall_safeguard_moves_only_particles_past_a_wall():
-    """kernels.sph_corrector.keep_inside: a water particle past a solid wall plane goes back ``gap`` inside
+    """kernels.solvers.isph.corrector.keep_inside: a water particle past a solid wall plane goes back ``gap`` inside
     it and keeps no velocity into the wall; one still inside, however close, is left alone (clamping those
     too held the wall-side water of the permeameter column and cut its flux by up to 20 %); the floor over
     an open outlet lets particles through."""

@@ -49,7 +49,7 @@ def test_water_leaves_at_once_without_open_time():
 def test_grain_pushed_under_the_floor_edge_is_retired():
     # a grain leaving at the edge of the opening, its centre just below the floor plane and moving away
     # from the opening (pushed sideways by the grains after it): it has no floor contact and must be retired
-    # as discharged, not fall under the floor and trip the outside guard (the seed run at 0.68 s, issue 6)
+    # as discharged, not fall under the floor and trip the outside guard
     d = 0.003
     data = {
         "scene": {"name": "edge"},

@@ -288,12 +288,11 @@ def test_sinking_reach_tells_a_spreading_crater_from_a_localised_one():
 
 
 
-def test_table_only_contact_kernel_where_the_table_covers_the_scene(monkeypatch):
+def test_table_only_contact_kernel_where_the_table_covers_the_scene():
     """The DEM step compiles the contact kernel without the per-call toroid solve exactly where every
     bridge of the scene lies inside the bridge table (Table 1's wet sand), not for theta > 0.2 rad (no
     table) nor for a water content below the table's smallest volume; there it moves the grains bitwise
     as the kernel with the solve does."""
-    from warp_sphdem.solvers import dem as dem_mod
     from warp_sphdem.kernels.solvers.dem import contact as dc
 
     table = dc.contact_forces_kernel(table_only=True)
@@ -304,20 +303,22 @@ def test_table_only_contact_kernel_where_the_table_covers_the_scene(monkeypatch)
            for k in range(3)]
     pts = (np.asarray(pts) + rng.normal(0.0, 0.02 * D, (len(pts), 3))).tolist()
 
-    def run(table_only, soil=None):
-        monkeypatch.setattr(dem_mod, "CONTACT_TABLE_ONLY", table_only)
+    def run(with_solve=False, soil=None):
         sim = make([points(pts)], soil=soil, gravity=(0.0, 0.0, -9.81), walls=["z-"])
+        dem = sim.solvers["soil"]
+        if with_solve:  # the solver's own kernel replaced by the one with the solve, on this solver only
+            dem.contact_kernel = solve
         for _ in range(40):
             sim.step()
-        return sim.solvers["soil"].contact_kernel, sim.soil.x.numpy().copy()
+        return dem.contact_kernel, sim.soil.x.numpy().copy()
 
-    k_auto, x_auto = run(None)
-    k_solve, x_solve = run(False)
+    k_auto, x_auto = run()
+    k_solve, x_solve = run(with_solve=True)
     assert k_auto is table and k_solve is solve
     assert np.array_equal(x_auto, x_solve) and not np.array_equal(x_auto, np.asarray(pts, np.float32))
-    assert run(None, {"contact_angle": 0.4})[0] is solve
-    assert run(None, {"water_content": 1e-6})[0] is solve
-    assert run(None, {"water_content": 0.08, "diameter_spread": 0.3})[0] is table
+    assert run(soil={"contact_angle": 0.4})[0] is solve
+    assert run(soil={"water_content": 1e-6})[0] is solve
+    assert run(soil={"water_content": 0.08, "diameter_spread": 0.3})[0] is table
 
 
 def test_early_gather_contact_kernel_moves_grains_bitwise_as_the_default():

@@ -222,8 +222,7 @@ def cavity_shape(x: np.ndarray, r: np.ndarray, lo, hi, cell: float, ref_count: f
     void = (count < 0.5 * ref_count) & (zc[None, :] < top[:, None] - cell)
     xc = lo[0] + (np.arange(nx) + 0.5) * cell
     # seeded from every void cell in the column over the opening, not only the floor row: when the roof
-    # falls in, its debris plugs the opening while the hollow stays open above it (seed, kappa 3: the
-    # floor-row seeds read 0 for 0.7 s while the frames showed a hollow 0.13 m high)
+    # falls in, its debris plugs the opening while the hollow stays open above it
     seeds = [(c, k) for c in range(nx) if outlet_lo - cell <= xc[c] <= outlet_hi + cell
              for k in range(nz) if void[c, k]]
     seen = np.zeros_like(void)

@@ -1,43 +1,7 @@
-"""Metric plugins of the soil scenes (``bounce``, ``repose-cylinder``, ``ground-collapse-dry`` and the wet
-``repose-cylinder-wet``, ``ground-collapse-wet``).
-
-- ``restitution``: ``restitution_set`` (the wall restitution) and ``restitution_measured`` of the first
-  floor impact of particle 0, from energy in flight: before the impact the speed at contact height
-  (z = r) is sqrt(v_z0^2 + 2 g (z_0 - r)); after it, from the first frame that is flying upward and out of
-  contact, sqrt(v_z^2 + 2 g (z - r)). Flight is ballistic, so the frame spacing does not matter.
-- ``angle_of_repose``: ``angle_of_repose_deg`` of the final heap on the floor, by a least-squares line
-  through the heap surface height versus radius: particles are binned by distance from the heap axis (the
-  first cylinder's centre, else the centre of mass) in bins of one diameter; the surface of a bin is its
-  highest particle top (z + r); the fit takes the bins from 1.5 d to the heap edge, the last bin whose
-  surface stands at least 2 d above the floor (the outer run-out of single grains is not heap). Also
-  ``angle_of_repose_cone_deg`` = atan(2 H / D) with H the apex height (highest top) and D the heap
-  diameter at 2 d height, and ``heap_height_m``, ``heap_diameter_m``.
-- ``discharge``: ``discharge`` [[time_s, kg], ...] per frame (mass of retired particles, i.e. gone through
-  the outlet or an open face), ``discharged_mass_kg`` (final), ``mass_flow_rate`` [[time_s, kg/s], ...]
-  (centred differences between frames), ``mean_flow_rate_kg_s`` between 10 % and 90 % of the discharged
-  mass, ``discharge_stopped_s`` (the first time after which less than 1 % more left), ``remaining_mass_kg``.
-- ``cohesion``: echoes ``kappa`` (the factor the solver uses: ``soil.kappa_effective``), ``kappa_scene`` and
-  ``kappa_reference_diameter_m`` (the scene's values), ``water_content``, ``contact_angle_rad``, ``surface_tension_n_m``,
-  ``saturated_cohesion_factor``, and the granular Bond number ``bond_number`` = kappa 2 pi R gamma
-  cos(theta) / (m g) of a median grain (the small-bridge limit of the bridge force at contact over the
-  weight: the toroid's force is within a few % of it for the bridge volumes of a packing, and below it for
-  the single large bridges of an isolated pair), ``bridges_mean`` (bridges per live grain, final frame).
-- ``outlet_motion``: where the grains move. A grain moves when its speed exceeds v_m = 0.1 sqrt(2 g d)
-  (a tenth of the speed of a fall by one diameter); it is near the outlet when its centre lies within
-  2 W of the opening (distance to the floor rectangle, W its smaller width). Per frame
-  ``moving_fraction_near_outlet`` [[time_s, fraction of moving grains near the outlet], ...] and
-  ``moving_grains`` [[time_s, count], ...]; pooled over all frames after the first,
-  ``moving_near_outlet_pooled`` (near / all moving) and ``moving_grains_mean`` (frames after the opening
-  breaks). ``sinking_reach_m`` [[time_s, m], ...]: how far from the opening's centre line (x) the grains
-  sinking faster than v_m reach (90th percentile of |x - x_outlet|; None with fewer than 10 sinking grains),
-  the spread of the paper's Fig. 7 downward-velocity field; ``sinking_reach_max_m`` its largest value after
-  the opening breaks.
-- ``column_shape``: the wet column of ``repose-cylinder-wet`` (stands, then deforms laterally): per frame
-  ``column_height`` [[time_s, m], ...] (the 99th-percentile grain top) and ``column_radius``
-  [[time_s, m], ...] (the 95th percentile of the distance from the cylinder axis plus r), ``height_at_lift_m``
-  (the frame at the first cylinder's ``lift_start``), ``column_stood_s`` (time after the wall has cleared the
-  column top until the height first drops below 90 % of ``height_at_lift_m``; null if it never does),
-  ``final_height_ratio`` and ``final_radius_ratio`` against the column at the lift.
+"""Metric plugins of the soil scenes: ``restitution`` (bounce), ``angle_of_repose`` (repose-cylinder),
+``discharge`` (ground-collapse-dry), ``cohesion`` (the wet scenes' capillary parameters and Bond number),
+``outlet_motion`` (where the grains move around the opening) and ``column_shape`` (repose-cylinder-wet).
+Each class's docstring defines its keys; each metric reads the frame's own fields.
 """
 
 from __future__ import annotations
@@ -53,6 +17,11 @@ __all__ = ["Restitution", "AngleOfRepose", "Discharge", "Cohesion", "OutletMotio
 
 @register("restitution")
 class Restitution:
+    """``restitution_set`` (the wall restitution) and ``restitution_measured`` of the first floor impact of
+    particle 0, from energy in flight: before the impact the speed at contact height (z = r) is sqrt(v_z0^2 +
+    2 g (z_0 - r)); after it, from the first frame that is flying upward and out of contact, sqrt(v_z^2 + 2 g
+    (z - r)). Flight is ballistic, so the frame spacing does not matter."""
+
     needs = ("position", "velocity", "radius")
 
     def __init__(self, sim):
@@ -91,7 +60,7 @@ class Restitution:
 
 
 def repose_angle(x: np.ndarray, r: np.ndarray, floor: float, axis_xy, d: float) -> dict:
-    """Angle of repose (degrees) of a heap of spheres; see the module docstring for the method."""
+    """Angle of repose (degrees) of a heap of spheres; see :class:`AngleOfRepose` for the method."""
     rho = np.hypot(x[:, 0] - axis_xy[0], x[:, 1] - axis_xy[1])
     top = x[:, 2] + r - floor
     nb = int(np.ceil(rho.max() / d)) + 1 if len(rho) else 1
@@ -123,6 +92,14 @@ def repose_angle(x: np.ndarray, r: np.ndarray, floor: float, axis_xy, d: float) 
 
 @register("angle_of_repose")
 class AngleOfRepose:
+    """``angle_of_repose_deg`` of the final heap on the floor, by a least-squares line through the heap surface
+    height versus radius: particles are binned by distance from the heap axis (the first cylinder's centre,
+    else the centre of mass) in bins of one diameter; the surface of a bin is its highest particle top (z +
+    r); the fit takes the bins from 1.5 d to the heap edge, the last bin whose surface stands at least 2 d
+    above the floor (the outer run-out of single grains is not heap). Also ``angle_of_repose_cone_deg`` =
+    atan(2 H / D) with H the apex height (highest top) and D the heap diameter at 2 d height, and
+    ``heap_height_m``, ``heap_diameter_m``."""
+
     needs = ("position", "radius")
 
     def __init__(self, sim):
@@ -146,6 +123,11 @@ class AngleOfRepose:
 
 @register("discharge")
 class Discharge:
+    """``discharge`` [[time_s, kg], ...] per frame (mass of retired particles, i.e. gone through the outlet or an
+    open face), ``discharged_mass_kg`` (final), ``mass_flow_rate`` [[time_s, kg/s], ...] (centred differences
+    between frames), ``mean_flow_rate_kg_s`` between 10 % and 90 % of the discharged mass,
+    ``discharge_stopped_s`` (the first time after which less than 1 % more left), ``remaining_mass_kg``."""
+
     needs = ()
 
     def __init__(self, sim):
@@ -179,6 +161,14 @@ class Discharge:
 
 @register("cohesion")
 class Cohesion:
+    """Echoes ``kappa`` (the factor the solver uses: ``soil.kappa_effective``), ``kappa_scene`` and
+    ``kappa_reference_diameter_m`` (the scene's values), ``water_content``, ``contact_angle_rad``,
+    ``surface_tension_n_m``, ``saturated_cohesion_factor``, and the granular Bond number ``bond_number`` =
+    kappa 2 pi R gamma cos(theta) / (m g) of a median grain (the small-bridge limit of the bridge force at
+    contact over the weight: the toroid's force is within a few % of it for the bridge volumes of a packing,
+    and below it for the single large bridges of an isolated pair), ``bridges_mean`` (bridges per live grain,
+    final frame)."""
+
     needs = ("radius",)
 
     def __init__(self, sim):
@@ -220,6 +210,16 @@ def outlet_distance(x: np.ndarray, outlet, floor: float) -> np.ndarray:
 
 @register("outlet_motion")
 class OutletMotion:
+    """Where the grains move. A grain moves when its speed exceeds v_m = 0.1 sqrt(2 g d) (a tenth of the speed of
+    a fall by one diameter); it is near the outlet when its centre lies within 2 W of the opening (distance to
+    the floor rectangle, W its smaller width). Per frame ``moving_fraction_near_outlet`` [[time_s, fraction of
+    moving grains near the outlet], ...] and ``moving_grains`` [[time_s, count], ...]; pooled over all frames
+    after the first, ``moving_near_outlet_pooled`` (near / all moving) and ``moving_grains_mean`` (frames
+    after the opening breaks). ``sinking_reach_m`` [[time_s, m], ...]: how far from the opening's centre line
+    (x) the grains sinking faster than v_m reach (90th percentile of |x - x_outlet|; None with fewer than 10
+    sinking grains), the spread of the paper's Fig. 7 downward-velocity field; ``sinking_reach_max_m`` its
+    largest value after the opening breaks."""
+
     needs = ("position", "velocity", "radius")
 
     def __init__(self, sim):
@@ -264,6 +264,13 @@ class OutletMotion:
 
 @register("column_shape")
 class ColumnShape:
+    """The wet column of ``repose-cylinder-wet`` (stands, then deforms laterally): per frame ``column_height``
+    [[time_s, m], ...] (the 99th-percentile grain top) and ``column_radius`` [[time_s, m], ...] (the 95th
+    percentile of the distance from the cylinder axis plus r), ``height_at_lift_m`` (the frame at the first
+    cylinder's ``lift_start``), ``column_stood_s`` (time after the wall has cleared the column top until the
+    height first drops below 90 % of ``height_at_lift_m``; null if it never does), ``final_height_ratio`` and
+    ``final_radius_ratio`` against the column at the lift."""
+
     needs = ("position", "radius")
 
     def __init__(self, sim):

@@ -29,7 +29,7 @@ def lattice(lo, hi, spacing: float, packing: str) -> np.ndarray:
         for k in range(nz):
             # B layers sit over the hollows of the A layer below: the centroid of an A triangle, offset
             # (s/2, s sqrt(3)/6); any other offset puts spheres closer than s (at (0, s sqrt(3)/6) they
-            # overlapped by 13 % of s and the seed fills exploded on release)
+            # overlap by 13 % of s and the fill explodes on release)
             oy = (spacing * np.sqrt(3.0) / 6.0) if k % 2 else 0.0
             ox = 0.5 * spacing if k % 2 else 0.0
             ys = np.arange(lo[1] + oy, hi[1] + eps, dy)
