@@ -44,7 +44,8 @@ SATURATION_SHEPARD_RANGE = (0.25, 0.75)
 
 
 class CouplingSolver(Solver):
-    """Owns the order of the coupled step; see the module docstring. ``CouplingSolver(model, state, control, soil, water)``."""
+    """Owns the order of the coupled step (see the module docstring):
+    ``CouplingSolver(model, state, control, soil_solver, water_solver)``."""
 
     def __init__(self, model, state, control, soil_solver, water_solver):
         if soil_solver is None or water_solver is None or "dem" not in model.parts:
@@ -65,7 +66,6 @@ class CouplingSolver(Solver):
         self.soil_grid = NeighborGrid(lo, hi, self.support, max(ps.count, 1), device=dev)
         self.water_grid = NeighborGrid(lo, hi, self.support, max(pw.count, 1), device=dev)
 
-        ns, nw = max(ps.count, 1), max(pw.count, 1)
         self.solid_velocity = pw.fields["solid_velocity"]
         self.force_on_fluid = pw.fields["force_on_fluid"]
         self.drag = ps.fields["drag"]
@@ -89,7 +89,6 @@ class CouplingSolver(Solver):
         r = ps.radius.numpy()[: ps.count] if ps.count else np.array([0.5 * sc.soil.diameter])
         self.d_min = float(2.0 * r.min())
         self.rates = self._rates()
-        self._nw = nw
         wm = model.water
         self.nominal_porosity = wm.porosity[: wm.count - wm.reserve]  # the regions' particles, not the reserve
         self.update_porosity()

@@ -94,7 +94,8 @@ def lattice_spacing(spacing: float, nominal_porosity: np.ndarray) -> float:
 
 
 class WaterSupply:
-    """``WaterSupply(model, state, control, dt, water_solver, coupling)``: sites and device buffers; :meth:`step` launches the fixed sequence."""
+    """``WaterSupply(model, state, control, dt, water_solver, coupling)``: the sites and device buffers;
+    :meth:`step` launches the fixed sequence."""
 
     def __init__(self, model, state, control, dt: float, water_solver, coupling=None):
         sc = model.scene
@@ -195,10 +196,9 @@ class WaterSupply:
                       inputs=[c.soil_grid.view, self.boundary, ps.x, ps.v, ps.radius, self.prm, self.step_dev,
                               self.sites_dev, self.colour, self.counters, float(c.h), self.eps_site], device=dev)
         wp.launch(sk.supply_fill, dim=len(self.sites),
-                  inputs=[w.grid.view, self.prm, self.step_dev, self.sites_dev, self.colour, self.eps_site, w.x_all, pw.active, pw.mass,
-                          pw.fields["density"], pw.fields["porosity"], self.pool, self.counters, pw.x, pw.v,
-                          pw.fields["pressure"],
-                          self.count], device=dev)
+                  inputs=[w.grid.view, self.prm, self.step_dev, self.sites_dev, self.colour, self.eps_site, w.x_all,
+                          pw.active, pw.mass, pw.fields["density"], pw.fields["porosity"], self.pool, self.counters,
+                          pw.x, pw.v, pw.fields["pressure"], self.count], device=dev)
 
     def device_bytes(self) -> int:
         return int(self.sites_dev.capacity + self.colour.capacity + self.eps_site.capacity + self.pool.capacity
