@@ -35,11 +35,14 @@ def test_kernel_normalised_on_lattice():
 
 
 def test_wall_particles_leave_outlet_open():
+    from warp_sphdem.model import build
+
     sc = _box_scene(["x-", "x+", "y-", "y+", "z-"], [0.1, 0.1, 0.05], [0.1, 0.1, 0.1])
     sc.domain.outlet.shape = "rect"
     sc.domain.outlet.center = [0.05, 0.05]
     sc.domain.outlet.size = [0.02, 0.02]
-    x, n = wall_particles(sc.domain, 0.01)
+    model, _, _ = build(sc, "cpu")
+    x, n = wall_particles(model, 0.01)
     under = (np.abs(x[:, 0] - 0.05) < 0.01) & (np.abs(x[:, 1] - 0.05) < 0.01) & (x[:, 2] < 0)
     assert not under.any()
     assert (x[:, 2] < 0).sum() > 0 and np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
@@ -88,47 +91,76 @@ def _first_ppe(sc):
     return s
 
 
-def test_ppe_modes_agree(monkeypatch):
-    """The ranked ELL rows, the matrix-free product and warp.sparse BSR solve the same system."""
-    from warp_sphdem.solvers import isph
-
+def test_ell_rows_are_eq_14_recomputed_from_the_positions():
+    """The ranked ELL rows hold c_ij of eq. 14 recomputed on the host from the positions (every pair of
+    non-Dirichlet water particles within the kernel radius, at its ranks), and the system of those
+    recomputed rows has the solution the solver found."""
     sc = _box_scene(["x-", "x+", "y-", "y+", "z-"], [0.06, 0.04, 0.05], [0.06, 0.04, 0.06], ppe_tolerance=1e-7)
-    out = {}
-    for mode in isph.PPE_MODES:
-        monkeypatch.setattr(isph, "PPE_MODE", mode)
-        s = _first_ppe(sc)
-        assert s.ppe_mode == mode
-        assert s.stats()["cg_unconverged_steps"] == 0
-        out[mode] = s.p.fields["pressure"].numpy()[: s.n].copy()
-    scale = np.abs(out["ell"]).max()
-    assert scale > 0
-    for mode in ("matrix_free", "bsr"):
-        assert np.abs(out[mode] - out["ell"]).max() < 1e-4 * scale, mode
+    s = _first_ppe(sc)
+    assert s.stats()["cg_unconverged_steps"] == 0
+    n, prm = s.n, s.prm
+    K, b = s.dense_operator()
+    x = s.x_all.numpy()[:n].astype(np.float64)
+    m = s.p.mass.numpy()[:n].astype(np.float64)
+    rho = s.p.fields["density"].numpy()[:n].astype(np.float64)
+    free = s.dirichlet.numpy()[:n] != 0
+    xij = x[:, None, :] - x[None, :, :]
+    r = np.linalg.norm(xij, axis=2)
+    q = r / prm.h
+    dwdr = np.where(q < 1.0, -3.0 * q + 2.25 * q ** 2, np.where(q < 2.0, -0.75 * (2.0 - q) ** 2, 0.0))
+    dwdr /= np.pi * prm.h ** 4
+    c = m[None, :] * (rho[:, None] + rho[None, :]) / (rho[:, None] * rho[None, :]) * r * dwdr / (r ** 2 + prm.eta2)
+    off = ~np.eye(n, dtype=bool)
+    couple = (r < prm.radius) & off & ~free[:, None] & ~free[None, :]
+    K_host = np.where(couple, c, 0.0) + np.diag(np.diag(K))
+    assert couple.sum() > 10 * n and np.abs(K[off] - K_host[off]).max() <= 1e-5 * np.abs(K).max()
+    p = s.p.fields["pressure"].numpy()[:n]
+    scale = np.abs(p).max()
+    assert scale > 0 and np.abs(np.linalg.solve(K_host, b) - p).max() < 1e-4 * scale
 
 
-def test_fused_cg_solves_as_warps_cg(monkeypatch):
-    """warp_sphdem.solvers.pcg (standard and Chronopoulos-Gear forms) runs the same Jacobi-CG as
-    warp.optim.linear.cg (same stopping rule: the same iterations, the same P to round-off) and is
-    deterministic: two solves of one system agree bitwise."""
-    from warp_sphdem.solvers import isph
+def _ell_operator(ppe):
+    from warp.optim.linear import LinearOperator
+
+    from warp_sphdem.kernels.solvers import pcg as pcgk
+
+    def matvec(x, y, z, alpha, beta):
+        wp.launch(pcgk.ell_matvec, dim=ppe.n, inputs=[ppe.ell_cols, ppe.ell_vals, ppe.ell_len, ppe.diag_r, x, y, z,
+                                                      float(alpha), float(beta)], device=ppe.device)
+
+    return LinearOperator(shape=(ppe.n, ppe.n), dtype=wp.float32, device=ppe.device, matvec=matvec)
+
+
+def test_fused_cg_solves_as_warps_cg():
+    """warp_sphdem.solvers.pcg runs the same Jacobi-CG as warp.optim.linear.cg with its diagonal
+    preconditioner (same stopping rule: the same iterations, the same P to round-off) on an assembled PPE,
+    and is deterministic: two solves of one system agree bitwise."""
+    from warp.optim.linear import aslinearoperator, cg
+
+    from warp_sphdem.solvers.pcg import FusedCG
 
     sc = _box_scene(["x-", "x+", "y-", "y+", "z-"], [0.06, 0.04, 0.05], [0.06, 0.04, 0.06], ppe_tolerance=1e-6)
-    out, its = {}, {}
-    for impl in ("warp", "fused", "fused", "cgcg", "cgcg", "persistent", "persistent"):
-        monkeypatch.setattr(isph, "CG_IMPL", impl)
-        s = _first_ppe(sc)
-        assert s.cg_impl == impl
-        st = s.stats()
-        assert st["cg_unconverged_steps"] == 0 and st["cg_residual_rel_last"] <= 1e-6
-        p = s.p.fields["pressure"].numpy()[: s.n].copy()
-        if impl in out:
-            assert np.array_equal(p, out[impl])
-        out[impl], its[impl] = p, st["cg_iterations_max"]
-    scale = np.abs(out["warp"]).max()
-    assert scale > 0 and its["warp"] > 5
-    for impl in ("fused", "cgcg", "persistent"):
-        assert abs(its[impl] - its["warp"]) <= 1, impl
-        assert np.abs(out[impl] - out["warp"]).max() < 1e-5 * scale, impl
+    s = _first_ppe(sc)
+    st = s.stats()
+    assert s.preconditioner == "jacobi" and st["cg_unconverged_steps"] == 0 and st["cg_residual_rel_last"] <= 1e-6
+    ppe, n = s.ppe, s.n
+    system = [ppe.ell_cols, ppe.ell_vals, ppe.ell_len, ppe.diag_r, ppe.inv_diag_r, ppe.rhs_r]
+    out, its = [], []
+    for _ in range(2):
+        fcg = FusedCG(n, "cpu", 1e-6, 1000)
+        x = wp.zeros(n, dtype=float, device="cpu")
+        fcg.solve(*system, x)
+        out.append(x.numpy().copy())
+        its.append(fcg.iterations())
+    assert np.array_equal(out[0], out[1]) and its[0] == its[1]
+    x_w = wp.zeros(n, dtype=float, device="cpu")
+    it_w, err, atol = cg(_ell_operator(ppe), ppe.rhs_r, x_w, tol=1e-6, atol=0.0, maxiter=1000,
+                         M=aslinearoperator(ppe.inv_diag_r), check_every=1)
+    p_w = x_w.numpy()
+    scale = np.abs(p_w).max()
+    assert err <= atol and scale > 0 and int(it_w) > 5
+    assert abs(its[0] - int(it_w)) <= 1
+    assert np.abs(out[0] - p_w).max() < 1e-5 * scale
 
 
 def test_fused_cg_on_a_known_system_and_its_iteration_cap():
@@ -137,19 +169,18 @@ def test_fused_cg_on_a_known_system_and_its_iteration_cap():
     and is recorded as such."""
     from warp_sphdem.solvers.pcg import FusedCG
 
-    for method in FusedCG.METHODS:
-        for blocks in ((None,) if method == "persistent" else (None, 3)):
-            _known_system(FusedCG, method, blocks)
+    for blocks in (None, 3):
+        _known_system(FusedCG, blocks)
 
 
-@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="the grid barrier: needs a GPU")
-def test_persistent_cg_on_cuda_matches_the_three_launch_form():
-    """The one-launch CG on a GPU, its blocks capped at the SM count (several rows a thread, the grid
-    barrier between phases), against the three-launch form on a 2-D Dirichlet Laplacian: the same
-    iterations and x to round-off; and run again, bitwise the same."""
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
+def test_fused_cg_on_cuda_matches_the_cpu():
+    """The CG on a GPU (several blocks striding over the rows, block sums re-summed by every block) against
+    the same CG on the CPU (one block in order) on a 2-D Dirichlet Laplacian: the same iterations and x to
+    round-off; and run again on the GPU, bitwise the same."""
     from warp_sphdem.solvers.pcg import FusedCG
 
-    m = 220  # 48,400 rows: more than 132 SMs x 256 threads
+    m = 220  # 48,400 rows: more rows than one block of threads per SM covers
     n = m * m
     idx = np.arange(n).reshape(m, m)
     cols = np.zeros((4, n), np.int32)
@@ -163,26 +194,25 @@ def test_persistent_cg_on_cuda_matches_the_three_launch_form():
         row_len[src] += 1
     rng = np.random.default_rng(0)
     b = rng.normal(size=n).astype(np.float32)
-    dev = "cuda:0"
-    A = [wp.array(a, device=dev) for a in (cols, vals, row_len, np.full(n, 4.0, np.float32),
-                                            np.full(n, 0.25, np.float32), b)]
     res = {}
-    for method in ("standard", "persistent", "persistent"):
-        cg = FusedCG(n, dev, 1e-6, 2000, method=method)
-        if method == "persistent":
-            assert 1 < cg.blocks <= wp.get_device(dev).sm_count and cg.blocks * cg.block_dim < n
+    for dev in ("cpu", "cuda:0", "cuda:0"):
+        A = [wp.array(a, device=dev) for a in (cols, vals, row_len, np.full(n, 4.0, np.float32),
+                                                np.full(n, 0.25, np.float32), b)]
+        cg = FusedCG(n, dev, 1e-6, 2000)
+        if dev != "cpu":
+            assert cg.blocks > 1
         x = wp.zeros(n, dtype=float, device=dev)
         cg.solve(*A, x)
         it, xs = cg.iterations(), x.numpy()
-        if method in res:
-            assert it == res[method][0] and np.array_equal(xs, res[method][1])
-        res[method] = (it, xs)
-    (i_s, x_s), (i_p, x_p) = res["standard"], res["persistent"]
-    assert 50 < i_s < 2000 and abs(i_p - i_s) <= 1
-    assert np.abs(x_p - x_s).max() <= 1e-4 * np.abs(x_s).max()
+        if dev in res:
+            assert it == res[dev][0] and np.array_equal(xs, res[dev][1])
+        res[dev] = (it, xs)
+    (i_c, x_c), (i_g, x_g) = res["cpu"], res["cuda:0"]
+    assert 50 < i_c < 2000 and abs(i_g - i_c) <= 1
+    assert np.abs(x_g - x_c).max() <= 1e-4 * np.abs(x_c).max()
 
 
-def _known_system(FusedCG, method, blocks):
+def _known_system(FusedCG, blocks):
     """``blocks`` = 3 on the CPU runs the blocks one after another: a scalar that block 0 rewrites while the
     other blocks of the same launch still read it would differ there (the race a GPU hides by chance)."""
     n = 40
@@ -201,7 +231,7 @@ def _known_system(FusedCG, method, blocks):
                                               np.full(n, 0.5, np.float32), b)]
     stats_i = wp.zeros(5, dtype=wp.int32, device="cpu")
     stats_f = wp.zeros(2, dtype=float, device="cpu")
-    cg = FusedCG(n, "cpu", 1e-6, 200, method=method, blocks=blocks)
+    cg = FusedCG(n, "cpu", 1e-6, 200, blocks=blocks)
     x = wp.zeros(n, dtype=float, device="cpu")
     cg.solve(*A, x)
     cg.record(stats_i, stats_f)
@@ -214,7 +244,7 @@ def _known_system(FusedCG, method, blocks):
     assert stats_i.numpy()[3] == 0 and stats_f.numpy()[1] <= 1e-6
     cg.solve(*A, x)  # warm start at the (float32) solution: a few iterations of round-off
     assert cg.iterations() <= cold // 2
-    capped = FusedCG(n, "cpu", 1e-6, 3, method=method, blocks=blocks)
+    capped = FusedCG(n, "cpu", 1e-6, 3, blocks=blocks)
     x0 = wp.zeros(n, dtype=float, device="cpu")
     capped.solve(*A, x0)
     capped.record(stats_i, stats_f)
@@ -243,7 +273,7 @@ def test_hydrostatic_tank(walls):
     sim, r = _run_metric(Hydrostatic, "hydrostatic", [f'water.wall_pressure="{walls}"'])
     # CG converged on every step of the run
     assert r["cg_unconverged_steps"] == 0 and r["cg_residual_rel_max"] <= sim.scene.water.ppe_tolerance * 1.01
-    # issue 5 tolerances: bottom pressure within 2 % of rho g H, linear profile, still water, flat surface
+    # bottom pressure within 2 % of rho g H, linear profile, still water, flat surface
     assert r["bottom_pressure_rel_error"] < 0.02
     assert r["pressure_slope_rel_error"] < 0.02 and r["pressure_profile_r2"] > 0.99
     assert r["spurious_velocity_rel"] < 0.01
@@ -278,7 +308,7 @@ def test_dam_break_front_ci(dam_break_ci):
 
 
 def test_dam_break_volume_ci(dam_break_ci):
-    # issue 5: total volume from particle density within 1 % over the run (measured 0.77 % at a/d = 12,
+    # total volume from particle density within 1 % over the run (measured 0.77 % at a/d = 12,
     # 1.7 % at 8, 0.23 % at 16: docs/dam_break.json)
     sim, r = dam_break_ci
     assert r["volume_drift_rel"] < 0.01

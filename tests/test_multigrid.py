@@ -1,18 +1,18 @@
-"""Multigrid preconditioner of the PPE (warp_sphdem/multigrid.py): Galerkin levels against P^T K P built in
-numpy, the V-cycle a symmetric positive definite operator, the solution that of Jacobi-CG, far fewer
-iterations, the 'auto' choice and its input check."""
+"""Multigrid preconditioner of the PPE (warp_sphdem/solvers/multigrid.py): Galerkin levels against P^T K P
+built in numpy, each cycle a symmetric positive definite operator, the solution that of Jacobi-CG, far
+fewer iterations, the 'auto' choice and its input check."""
 
 import numpy as np
 import pytest
 import warp as wp
 
-from warp_sphdem.solvers import isph
-
-from warp_sphdem.solvers import multigrid
 from warp_sphdem.scene.config import SceneError
 from warp_sphdem.scene.config import from_dict
 from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
+from warp_sphdem.solvers import multigrid
+from warp_sphdem.solvers.isph import IsphSolver
+from warp_sphdem.solvers.isph_ppe import choose_cycle, choose_preconditioner
 
 wp.config.quiet = True
 
@@ -29,15 +29,19 @@ def _dam(d=0.01, fill=(0.12, 0.08, 0.16), hi=(0.24, 0.08, 0.2), **water):
     return from_dict(Scene, data, src="test")
 
 
-def _solver(sc, device="cpu", steps=0):
-    """The water solver of ``sc`` (its own ``water.ppe_preconditioner``, whatever ``isph.PRECONDITIONER``
-    says) after ``steps`` full steps and one more neighbour, predictor and PPE stage."""
-    saved, isph.PRECONDITIONER = isph.PRECONDITIONER, None
-    try:
-        sim = Simulation(sc, device, log=lambda m: None)
-    finally:
-        isph.PRECONDITIONER = saved
-    s = sim.solvers["water"]
+def _built(sc, device="cpu", cycle=None):
+    """(simulation, water solver) of ``sc``; with ``cycle`` the solver is built again on the simulation's
+    model and state with that multigrid cycle (the default cycle depends on the device)."""
+    sim = Simulation(sc, device, log=lambda m: None)
+    if cycle is None:
+        return sim, sim.solvers["water"]
+    return sim, IsphSolver(sim.model, sim.state, sim.control, multigrid_cycle=cycle, log=lambda m: None)
+
+
+def _solver(sc, device="cpu", steps=0, cycle=None):
+    """The water solver of ``sc`` after ``steps`` full steps and one more neighbour, predictor and PPE
+    stage."""
+    sim, s = _built(sc, device, cycle)
     for _ in range(steps):
         s.step(sim.dt)
     s.reset_stats()
@@ -49,23 +53,19 @@ def _solver(sc, device="cpu", steps=0):
 
 @pytest.fixture(scope="module", params=multigrid.CYCLES)
 def dam_mg(request):
-    saved, isph.MULTIGRID_CYCLE = isph.MULTIGRID_CYCLE, request.param
-    try:
-        s = _solver(_dam(ppe_preconditioner="multigrid"), steps=2)
-    finally:
-        isph.MULTIGRID_CYCLE = saved
-    assert s.mg.cycle == request.param
+    s = _solver(_dam(ppe_preconditioner="multigrid"), steps=2, cycle=request.param)
+    assert s.ppe.mg.cycle == request.param
     return s
 
 
 def _csr(s):
     """K (ELL + diagonal) in rank space as (rows, cols, vals) numpy triplets."""
-    n = s.n
-    cols, vals, ln = s.ell_cols.numpy()[:, :n], s.ell_vals.numpy()[:, :n], s.ell_len.numpy()[:n]
+    n, ppe = s.n, s.ppe
+    cols, vals, ln = ppe.ell_cols.numpy()[:, :n], ppe.ell_vals.numpy()[:, :n], ppe.ell_len.numpy()[:n]
     mask = np.arange(cols.shape[0])[:, None] < ln[None, :]
     r = np.broadcast_to(np.arange(n)[None, :], cols.shape)[mask]
     return (np.concatenate([r, np.arange(n)]), np.concatenate([cols[mask], np.arange(n)]),
-            np.concatenate([vals[mask], s.diag_r.numpy()[:n]]).astype(np.float64))
+            np.concatenate([vals[mask], ppe.diag_r.numpy()[:n]]).astype(np.float64))
 
 
 def _stencil_to_dense(a, dims):
@@ -83,7 +83,7 @@ def _stencil_to_dense(a, dims):
 
 def test_levels_are_galerkin_products(dam_mg):
     s = dam_mg
-    mg = s.mg
+    mg = s.ppe.mg
     assert s.preconditioner == "multigrid" and len(mg.levels) >= 3
     R, C, V = _csr(s)
     agg = mg.cell_of_rank.numpy()[: s.n]
@@ -126,7 +126,7 @@ def test_vcycle_is_symmetric_positive_definite(dam_mg):
     MU = []
     for u in U:
         z = wp.zeros(n, dtype=float, device=dev)
-        s.mg.apply(wp.array(u, dtype=float, device=dev), z)
+        s.ppe.mg.apply(wp.array(u, dtype=float, device=dev), z)
         MU.append(z.numpy().astype(np.float64))
     for i in range(4):
         assert U[i] @ MU[i] > 0.0
@@ -140,7 +140,7 @@ def test_vcycle_is_symmetric_positive_definite(dam_mg):
 def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
     s_mg = dam_mg
     s_j = _solver(_dam(ppe_preconditioner="jacobi"), steps=2)
-    assert s_j.preconditioner == "jacobi" and s_j.mg is None
+    assert s_j.preconditioner == "jacobi" and s_j.ppe.mg is None
     p_mg = s_mg.p.fields["pressure"].numpy()[: s_mg.n]
     p_j = s_j.p.fields["pressure"].numpy()[: s_j.n]
     scale = np.abs(p_j).max()
@@ -152,22 +152,24 @@ def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
     assert st_j["cg_iterations_last"] > 25
     # the V-cycle: at most a third of Jacobi's; the hybrid cycle (no fine smoothing pass; 17 against 34 here)
     # at most 0.6
-    frac = {"v": 1 / 3, "hybrid": 0.6}[s_mg.mg.cycle]
+    frac = {"v": 1 / 3, "hybrid": 0.6}[s_mg.ppe.mg.cycle]
     assert st_mg["cg_iterations_last"] <= frac * st_j["cg_iterations_last"]
 
 
-def test_auto_picks_by_device_and_size(monkeypatch):
+def test_auto_picks_by_device_and_size():
     # the GPU threshold must not leak into the CPU's choice, nor the CPU's into the GPU's
-    monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CUDA", 10**9)
-    monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CPU", 1000)
-    assert _solver(_dam()).preconditioner == "multigrid"  # 12 x 8 x 16 = 1,536 rows
-    monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CUDA", 1)
-    monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CPU", 2000)
-    assert _solver(_dam()).preconditioner == "jacobi"
+    rows = 12 * 8 * 16
+    assert choose_preconditioner("auto", rows, False, min_rows_cpu=1000, min_rows_cuda=10**9) == "multigrid"
+    assert choose_preconditioner("auto", rows, False, min_rows_cpu=2000, min_rows_cuda=1) == "jacobi"
+    assert choose_preconditioner("auto", rows, True, min_rows_cpu=2000, min_rows_cuda=1) == "multigrid"
+    assert choose_preconditioner("auto", rows, True, min_rows_cpu=1, min_rows_cuda=2000) == "jacobi"
+    assert choose_preconditioner("jacobi", 10**9, True) == "jacobi"
+    assert choose_preconditioner("multigrid", 1, False) == "multigrid"
+    # the solver resolves the scene's "auto" so, with the default thresholds
+    s = _solver(_dam())
+    assert s.n == rows and s.preconditioner == choose_preconditioner("auto", rows, False) == "jacobi"
     if wp.get_cuda_device_count():
-        assert _solver(_dam(), "cuda:0").preconditioner == "multigrid"
-        monkeypatch.setattr(isph, "MULTIGRID_MIN_ROWS_CUDA", 2000)
-        assert _solver(_dam(), "cuda:0").preconditioner == "jacobi"
+        assert _solver(_dam(), "cuda:0").preconditioner == choose_preconditioner("auto", rows, True)
 
 
 def test_bad_preconditioner_is_a_config_error():
@@ -177,15 +179,13 @@ def test_bad_preconditioner_is_a_config_error():
 
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
 @pytest.mark.parametrize("cycle", multigrid.CYCLES)
-def test_multigrid_on_cuda_in_the_step_graph_matches_the_cpu(monkeypatch, cycle):
+def test_multigrid_on_cuda_in_the_step_graph_matches_the_cpu(cycle):
     """The whole step captured in one CUDA graph (the cycle inside Warp's capture_while CG) gives the CPU's
     pressures and iteration counts, for each cycle (forced: the default differs by device)."""
-    monkeypatch.setattr(isph, "MULTIGRID_CYCLE", cycle)
     out = {}
     for dev in ("cpu", "cuda:0"):
-        sim = Simulation(_dam(ppe_preconditioner="multigrid"), dev, log=lambda m: None)
-        s = sim.solvers["water"]
-        assert s.preconditioner == "multigrid" and s.mg.cycle == cycle
+        sim, s = _built(_dam(ppe_preconditioner="multigrid"), dev, cycle)
+        assert s.preconditioner == "multigrid" and s.ppe.mg.cycle == cycle
         for _ in range(3):
             s.step(sim.dt)
         if dev != "cpu":
@@ -199,15 +199,13 @@ def test_multigrid_on_cuda_in_the_step_graph_matches_the_cpu(monkeypatch, cycle)
 
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
 @pytest.mark.parametrize("cycle", multigrid.CYCLES)
-def test_multigrid_on_cuda_in_the_step_graph_matches_jacobi_cg_launched(monkeypatch, cycle):
-    """GPU only (runs where Warp has no CPU compiler, as on a bare GPU node): the multigrid step captured
-    in one CUDA graph against Jacobi-CG launched kernel by kernel, both on the GPU, after the same 3
-    steps: the same pressures to the tolerance's scale, and far fewer iterations."""
-    monkeypatch.setattr(isph, "MULTIGRID_CYCLE", cycle)
+def test_multigrid_on_cuda_in_the_step_graph_matches_jacobi_cg_launched(cycle):
+    """GPU only: the multigrid step captured in one CUDA graph against Jacobi-CG launched kernel by kernel,
+    both on the GPU, after the same 3 steps: the same pressures to the tolerance's scale, and far fewer
+    iterations."""
     out = {}
     for pc in ("multigrid", "jacobi"):
-        sim = Simulation(_dam(ppe_preconditioner=pc), "cuda:0", log=lambda m: None)
-        s = sim.solvers["water"]
+        sim, s = _built(_dam(ppe_preconditioner=pc), "cuda:0", cycle if pc == "multigrid" else None)
         assert s.preconditioner == pc
         s.use_graph = pc == "multigrid"
         for _ in range(3):
@@ -223,34 +221,38 @@ def test_multigrid_on_cuda_in_the_step_graph_matches_jacobi_cg_launched(monkeypa
 
 
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
-def test_block_galerkin_on_cuda_matches_one_thread_per_cell():
-    """Level 1 from ``galerkin_fine_block`` (32 lanes a cell, a tile reduction) against the one-thread
-    sums of ``galerkin_fine`` on the same GPU and PPE: equal to round-off, and bitwise the same again."""
-    from warp_sphdem.kernels.solvers import multigrid as mgk
+def test_block_galerkin_on_cuda_matches_the_cpu():
+    """Level 1 from ``galerkin_fine_block`` on a GPU (32 lanes a cell, a tile reduction) against the same
+    kernel on the CPU (one lane a cell: the rows summed in order) on the same PPE: equal to round-off, and
+    bitwise the same again on the GPU."""
     from warp_sphdem.kernels.solvers import multigrid_block as mgb
 
     s = _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0", steps=2)
-    mg, l1 = s.mg, s.mg.levels[0]
-    assert multigrid.GALERKIN == "block"
-    a_block = l1["a"].numpy().copy()
-    args = [mg.rank_lo, mg.rank_hi, mg.cell_of_rank, s.ell_cols, s.ell_vals, s.ell_len, s.diag_r, l1["dims"]]
-    ref_a, ref_d = wp.zeros_like(l1["a"]), wp.zeros_like(l1["inv_d"])
-    wp.launch(mgk.galerkin_fine, dim=l1["cells"], inputs=args + [ref_a, ref_d], device="cuda:0")
-    again = wp.zeros_like(l1["a"])
-    wp.launch_tiled(mgb.galerkin_fine_block, dim=[l1["cells"]], inputs=args + [again, wp.zeros_like(ref_d)],
-                    block_dim=mgb.GALERKIN_BLOCK, device="cuda:0")
-    ref = ref_a.numpy()
+    mg, ppe = s.ppe.mg, s.ppe
+    l1 = mg.levels[0]
+    a_gpu = l1["a"].numpy().copy()
+    args = [mg.rank_lo, mg.rank_hi, mg.cell_of_rank, ppe.ell_cols, ppe.ell_vals, ppe.ell_len, ppe.diag_r]
+
+    def level1(device):
+        a = wp.zeros(l1["a"].shape, dtype=float, device=device)
+        inv_d = wp.zeros(l1["inv_d"].shape, dtype=float, device=device)
+        wp.launch_tiled(mgb.galerkin_fine_block, dim=[l1["cells"]],
+                        inputs=[wp.clone(x, device=device) for x in args] + [l1["dims"], a, inv_d],
+                        block_dim=mgb.GALERKIN_BLOCK, device=device)
+        return a.numpy(), inv_d.numpy()
+
+    ref, ref_d = level1("cpu")
+    again, _ = level1("cuda:0")
     assert np.abs(ref).max() > 0 and np.count_nonzero(ref) > 27
-    assert np.abs(a_block - ref).max() <= 1e-5 * np.abs(ref).max()
-    assert np.array_equal(again.numpy(), a_block)
-    assert np.allclose(l1["inv_d"].numpy(), ref_d.numpy(), rtol=1e-5)
+    assert np.abs(a_gpu - ref).max() <= 1e-5 * np.abs(ref).max()
+    assert np.array_equal(again, a_gpu)
+    assert np.allclose(l1["inv_d"].numpy(), ref_d, rtol=1e-5)
 
 
-def test_default_cycle_is_hybrid_on_the_cpu(monkeypatch):
-    monkeypatch.setattr(isph, "MULTIGRID_CYCLE", None)
-    assert _solver(_dam(ppe_preconditioner="multigrid")).mg.cycle == "hybrid"
+def test_default_cycle_by_device_and_size():
+    assert _solver(_dam(ppe_preconditioner="multigrid")).ppe.mg.cycle == "hybrid" == choose_cycle(1536, False)
+    assert choose_cycle(1, False) == "hybrid"
+    # on a GPU by size: 1,536 rows
+    assert choose_cycle(1536, True) == "v" and choose_cycle(1536, True, hybrid_min_rows_cuda=1000) == "hybrid"
     if wp.get_cuda_device_count():
-        # on a GPU by size: 1,536 rows
-        assert _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0").mg.cycle == "v"
-        monkeypatch.setattr(isph, "MULTIGRID_HYBRID_MIN_ROWS_CUDA", 1000)
-        assert _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0").mg.cycle == "hybrid"
+        assert _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0").ppe.mg.cycle == "v"

@@ -1,34 +1,34 @@
-"""Aggregation multigrid V-cycle for the ranked PPE: the device side of ``warp_sphdem.solvers.multigrid``.
+"""Aggregation multigrid cycle for the ranked PPE: the device side of ``warp_sphdem.solvers.multigrid``.
 
-Levels. Level 0 is the PPE itself, K in rank space (ELL, ``kernels.ppe``). Level 1 aggregates the water
-particles by the cell of the ISPH neighbour grid they sit in (cell size = the 2.4 d influence radius, ~14
-particles a cell); level l + 1 aggregates 2 x 2 x 2 cells of level l. Prolongation P is piecewise constant
-(unsmoothed aggregation) and every coarse operator the Galerkin product P^T K P, so each coarse level is a
-27-point stencil on a regular grid of cells (neighbours of a particle lie within one cell, and 2 x 2 x 2
-grouping keeps stencil offsets in {-1, 0, 1}^3). It is stored as such, slot-major ``A[o, cell]`` with
-o = 9 (dz + 1) + 3 (dy + 1) + (dx + 1), empty cells being zero rows that the smoother skips
-(inverse diagonal 0). Cells number as the neighbour grid's, x fastest.
+Levels. Level 0 is the PPE itself, K in rank space (the ELL matrix of ``kernels.solvers.pcg``). Level 1
+aggregates the water particles by the cell of the ISPH neighbour grid they sit in (cell = the 2.4 d
+influence radius, ~14 particles a cell); level l + 1 aggregates 2 x 2 x 2 cells of level l.
+Prolongation P is piecewise constant (unsmoothed aggregation) and every coarse operator the Galerkin
+product P^T K P, so each coarse level is a 27-point stencil on a regular grid of cells (neighbours of a
+particle lie within one cell, and 2 x 2 x 2 grouping keeps stencil offsets in {-1, 0, 1}^3). It is stored
+slot-major ``A[o, cell]`` with o = 9 (dz + 1) + 3 (dy + 1) + (dx + 1), empty cells being zero rows that
+the smoother skips (inverse diagonal 0). Cells number as the neighbour grid's, x fastest.
 
 Cycle (Vanek, Mandel & Brezina 1996, Computing 56:179, unsmoothed variant; Notay 2010, ETNA 37:123 on
 aggregation with CG): one damped-Jacobi pre-smoothing step from zero (x = w D^-1 r), the residual
 restricted by summing over each aggregate, the coarse correction scaled by ``scale`` (the over-correction
-of Braess 1995, Computing 55:379, that plain aggregation needs: the Galerkin operator of a piecewise-constant
-prolongation is about twice too stiff for the smooth error, so its correction comes out about half as
-large as it should), one damped-Jacobi post-smoothing step, and a few Jacobi sweeps on the coarsest
-grid. Pre- and post-smoother are the same symmetric operator and the coarsest solve is a fixed
-polynomial in its matrix, so the cycle is a symmetric linear operator: a valid CG preconditioner.
+of Braess 1995, Computing 55:379, that plain aggregation needs: the Galerkin operator of a
+piecewise-constant prolongation is about twice too stiff for the smooth error), one damped-Jacobi
+post-smoothing step, and a few Jacobi sweeps on the coarsest grid. Pre- and post-smoother are the same
+symmetric operator and the coarsest solve is a fixed polynomial in its matrix, so the cycle is a
+symmetric linear operator: a valid CG preconditioner.
 
-Each kernel fuses what it can: the pre-smoothing step is folded into the residual it feeds (the residual
-of x = w D^-1 r needs only r and D^-1 at the neighbours), restriction into the coarse-grid kernel that
-computes its children's residuals, and prolongation into the post-smoothing step (the prolonged guess of a
-neighbour is computed where it is read). Every sum runs in one fixed order: the cycle is deterministic.
+On the fine level the products with K are :func:`~warp_sphdem.kernels.solvers.pcg.ell_row`; on the coarse
+levels restriction is folded into the kernel that computes its children's residuals, and prolongation
+into the post-smoothing step (the prolonged guess of a neighbour is computed where it is read). Every
+sum runs in one fixed order: the cycle is deterministic.
 """
 
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-from warp_sphdem.kernels.solvers.isph.ppe import ell_row
+from warp_sphdem.kernels.solvers.pcg import ell_row
 
 STENCIL = 27
 CENTER = 13
@@ -97,38 +97,6 @@ def cell_rank_ranges(
 
 
 @wp.kernel
-def galerkin_fine(
-    rank_lo: wp.array(dtype=wp.int32),
-    rank_hi: wp.array(dtype=wp.int32),
-    cell_of_rank: wp.array(dtype=wp.int32),
-    cols: wp.array2d(dtype=wp.int32),
-    vals: wp.array2d(dtype=float),
-    row_len: wp.array(dtype=wp.int32),
-    diag: wp.array(dtype=float),
-    dims: wp.vec3i,
-    a: wp.array2d(dtype=float),
-    inv_d: wp.array(dtype=float),
-):
-    """Level 1 = P^T K P: the sum of K's entries over (aggregate of the row, aggregate of the column)."""
-    c = wp.tid()
-    cx = cell_xyz(c, dims)
-    acc = vec27()
-    for r in range(rank_lo[c], rank_hi[c]):
-        if cell_of_rank[r] != c:
-            continue
-        acc[CENTER] = acc[CENTER] + diag[r]
-        for k in range(row_len[r]):
-            cj = cell_of_rank[cols[k, r]]
-            if cj >= 0:
-                oj = cell_xyz(cj, dims)
-                o = offset_slot(oj[0] - cx[0], oj[1] - cx[1], oj[2] - cx[2])
-                acc[o] = acc[o] + vals[k, r]
-    for o in range(STENCIL):
-        a[o, c] = acc[o]
-    inv_d[c] = wp.where(acc[CENTER] > 0.0, 1.0 / acc[CENTER], 0.0)
-
-
-@wp.kernel
 def galerkin_coarsen(
     a_f: wp.array2d(dtype=float),
     dims_f: wp.vec3i,
@@ -164,23 +132,10 @@ def galerkin_coarsen(
 # ---- the cycle ------------------------------------------------------------------------------------------
 
 @wp.kernel
-def fine_presmooth_residual(
-    cols: wp.array2d(dtype=wp.int32),
-    vals: wp.array2d(dtype=float),
-    row_len: wp.array(dtype=wp.int32),
-    diag: wp.array(dtype=float),
-    inv_diag: wp.array(dtype=float),
-    omega: float,
-    r: wp.array(dtype=float),
-    res: wp.array(dtype=float),
-):
-    """res = r - K x with x = w D^-1 r (the pre-smoothing step from zero, never stored)."""
+def fine_jacobi(inv_diag: wp.array(dtype=float), omega: float, r: wp.array(dtype=float), x: wp.array(dtype=float)):
+    """x = w D^-1 r: the damped-Jacobi pre-smoothing step from zero."""
     i = wp.tid()
-    s = diag[i] * omega * inv_diag[i] * r[i]
-    for k in range(row_len[i]):
-        j = cols[k, i]
-        s += vals[k, i] * omega * inv_diag[j] * r[j]
-    res[i] = r[i] - s
+    x[i] = omega * inv_diag[i] * r[i]
 
 
 @wp.kernel

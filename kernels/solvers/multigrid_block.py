@@ -1,4 +1,4 @@
-"""Level 1's Galerkin product of ``kernels.ppe_multigrid`` with a block of threads per cell.
+"""Level 1's Galerkin product of ``kernels.solvers.multigrid`` with a block of threads per cell.
 
 Its own module because a tiled launch compiles its module for the launch's block size (Warp keeps a
 module variant per block_dim); alone here, no other kernel is compiled for that size.
@@ -8,15 +8,7 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-from warp_sphdem.kernels.solvers.multigrid import CENTER
-
-from warp_sphdem.kernels.solvers.multigrid import STENCIL
-
-from warp_sphdem.kernels.solvers.multigrid import cell_xyz
-
-from warp_sphdem.kernels.solvers.multigrid import offset_slot
-
-from warp_sphdem.kernels.solvers.multigrid import vec27
+from warp_sphdem.kernels.solvers.multigrid import CENTER, STENCIL, cell_xyz, offset_slot, vec27
 
 GALERKIN_BLOCK = 32  # threads a cell in galerkin_fine_block (>= 27: one thread writes each stencil slot)
 
@@ -34,11 +26,12 @@ def galerkin_fine_block(
     a: wp.array2d(dtype=float),
     inv_d: wp.array(dtype=float),
 ):
-    """``galerkin_fine`` with a block of threads per cell (``wp.launch_tiled``): lane l sums the rows
-    lo + l, lo + l + B, ... of the cell (consecutive lanes read consecutive ELL words, where one thread per
-    cell strides by the ~14 rows of a cell and walks ~700 entries alone), then a tile reduction adds the
-    lanes' stencils in a fixed tree order: deterministic. Where a block is one thread (Warp's CPU) lane 0
-    sums the rows in order, the same sums as ``galerkin_fine``."""
+    """Level 1 = P^T K P: the sum of K's entries over (aggregate of the row, aggregate of the column).
+
+    A block of threads per cell (``wp.launch_tiled``): lane l sums the rows lo + l, lo + l + B, ... of the
+    cell (consecutive lanes read consecutive ELL words, where one thread per cell would stride by the ~14
+    rows of a cell and walk ~700 entries alone), then a tile reduction adds the lanes' stencils in a fixed
+    tree order: deterministic. Where a block is one thread (Warp's CPU) lane 0 sums the rows in order."""
     c, lane = wp.tid()
     nb = wp.block_dim()
     cx = cell_xyz(c, dims)

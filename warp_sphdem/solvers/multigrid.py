@@ -1,25 +1,27 @@
-"""Aggregation multigrid preconditioner for the ranked PPE (host side; kernels in ``kernels.ppe_multigrid``).
+"""Aggregation multigrid preconditioner for the ranked PPE (host side; kernels in ``kernels.solvers.multigrid``).
 
-Why: Jacobi-preconditioned CG needs a number of iterations that grows with the linear size of the water
-body (112 -> 430 iterations from 1e5 to 4e6 particles at tolerance 1e-6, bench/NOTES.md), and the solve
-was 77-85 % of the ISPH step. One V-cycle over the neighbour grid's cells (level 1) and their 2 x 2 x 2
-groupings (levels 2, 3, ... down to a few cells) makes the count nearly independent of size: on the dam
-break of ``tools/bench_isph.py`` at tolerance 1e-6, warm-started as in the solver, 75 / 131 / 238 -> 12 /
-14 / 16 iterations at 2.1e4 / 1.0e5 / 3.9e5 particles (``tools/multigrid_study.py``,
-``docs/multigrid_iterations_cpu.json``). A cycle costs about two more passes over the ELL matrix than a
-Jacobi step.
+Jacobi-preconditioned CG needs a number of iterations that grows with the linear size of the water body;
+one cycle over the neighbour grid's cells (level 1) and their 2 x 2 x 2 groupings (levels 2, 3, ... down
+to a few cells) as its preconditioner makes the count nearly independent of size, at the cost of the
+coarse levels' passes and launches per iteration (hence ``water.ppe_preconditioner = "auto"`` picks it
+only from a size on; ``warp_sphdem.solvers.isph_ppe``).
 
 The cycle is a symmetric positive definite operator (see the kernels' docstring), so it serves as the
 preconditioner ``M`` of ``warp.optim.linear.cg``; with it the solve stays on the device (capture_while)
 and inside the step's CUDA graph. The hierarchy is rebuilt every PPE solve (the particles move), in
 ``2 + levels`` launches without host synchronisation.
 
-Parameters, chosen on a numpy prototype of the cycle run on matrices dumped from those dam breaks (bench/NOTES.md)
-and not tuned per scene: damping ``omega`` = 0.8 (the Jacobi
+Parameters, chosen on the dam-break PPEs and not tuned per scene: damping ``omega`` = 0.8 (the Jacobi
 smoother's; < 2 / lambda_max(D^-1 K) keeps the cycle positive definite), coarse-correction scale 1.5
 (1.3-1.7 give the same counts within one iteration), coarsening down to at most ``coarsest_cells`` cells,
 ``coarsest_sweeps`` = 2 Jacobi sweeps there (more change nothing measurable once the coarsest grid has a
 few cells).
+
+Cycles (``CYCLES``): "v" is the V(1,1) cycle from the fine level (pre- and post-smoothing on the ELL rows:
+two passes over the matrix per application besides CG's own product). "hybrid" adds the fine level's
+Jacobi step and the V-cycle of the coarse levels, M = w D^-1 + P V_c P^T (a sum of two symmetric positive
+definite operators, so a valid CG preconditioner): no pass over the ELL matrix inside M, at the price of
+more iterations; it wins once the fine passes, not the launches, dominate a cycle's cost.
 """
 
 from __future__ import annotations
@@ -28,21 +30,12 @@ import numpy as np
 import warp as wp
 
 from warp_sphdem.kernels.solvers import multigrid as mgk
+from warp_sphdem.kernels.solvers import pcg as pcgk
 from warp_sphdem.kernels.solvers import multigrid_block as mgb
 
 __all__ = ["AggregationMultigrid", "CYCLES"]
 
-# "v": the V(1,1) cycle from the fine level (pre- and post-smoothing on the ELL rows: two passes over the
-# matrix per application besides CG's own product). "hybrid": the fine level's Jacobi step and the V-cycle
-# of the coarse levels added, M = w D^-1 + P V_c P^T (a sum of two symmetric positive definite operators,
-# so a valid CG preconditioner): no pass over the ELL matrix at all inside M, at the price of more
-# iterations (numpy prototype on the dam-break PPEs from a zero start, tolerance 1e-6: 29 / 34 against
-# 18 / 21 of the V-cycle at 2.1e4 / 1.0e5 rows, Jacobi 94 / 160), i.e. ~1.8x fewer passes over the fine
-# matrix per solve; bench/NOTES.md, session 9
 CYCLES = ("v", "hybrid")
-# level 1's Galerkin product: "block" (a block of threads per cell, kernels.ppe_multigrid_block)
-# or "cell" (one thread per cell, galerkin_fine); bench/NOTES.md, session 10
-GALERKIN = "block"
 
 
 class AggregationMultigrid:
@@ -98,13 +91,9 @@ class AggregationMultigrid:
         wp.launch(mgk.cell_rank_ranges, dim=l1["cells"], inputs=[g.cell_start, g.cell_end, slot_flag, slot_rank,
                                                                   perm, dirichlet, self.rank_lo, self.rank_hi, self.cell_of_rank],
                   device=dev)
-        fine = [self.rank_lo, self.rank_hi, self.cell_of_rank, cols, vals, row_len, diag, l1["dims"], l1["a"],
-                l1["inv_d"]]
-        if GALERKIN == "block":
-            wp.launch_tiled(mgb.galerkin_fine_block, dim=[l1["cells"]], inputs=fine, block_dim=mgb.GALERKIN_BLOCK,
-                            device=dev)
-        else:
-            wp.launch(mgk.galerkin_fine, dim=l1["cells"], inputs=fine, device=dev)
+        wp.launch_tiled(mgb.galerkin_fine_block, dim=[l1["cells"]],
+                        inputs=[self.rank_lo, self.rank_hi, self.cell_of_rank, cols, vals, row_len, diag, l1["dims"],
+                                l1["a"], l1["inv_d"]], block_dim=mgb.GALERKIN_BLOCK, device=dev)
         for f, c in zip(self.levels[:-1], self.levels[1:]):
             wp.launch(mgk.galerkin_coarsen, dim=c["cells"], inputs=[f["a"], f["dims"], c["dims"], c["a"], c["inv_d"]],
                       device=dev)
@@ -116,9 +105,10 @@ class AggregationMultigrid:
         n = self.n
         lv = self.levels
         hybrid = self.cycle == "hybrid"
-        if not hybrid:
-            wp.launch(mgk.fine_presmooth_residual, dim=n, inputs=[cols, vals, row_len, diag, inv_diag, w, r,
-                                                                  self.res0], device=dev)
+        if not hybrid:  # res0 = r - K x for the pre-smoothed x = w D^-1 r (held in z until the post-smoothing)
+            wp.launch(mgk.fine_jacobi, dim=n, inputs=[inv_diag, w, r, z], device=dev)
+            wp.launch(pcgk.ell_matvec, dim=n, inputs=[cols, vals, row_len, diag, z, r, self.res0, -1.0, 1.0],
+                      device=dev)
         wp.launch(mgk.restrict_fine, dim=lv[0]["cells"], inputs=[self.rank_lo, self.rank_hi, self.cell_of_rank,
                                                                    r if hybrid else self.res0, lv[0]["r"]],
                   device=dev)

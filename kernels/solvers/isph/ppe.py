@@ -1,4 +1,4 @@
-"""Pressure Poisson equation of the stabilised ISPH (paper eq. 19), assembled and applied on the device.
+"""Pressure Poisson equation of the stabilised ISPH (paper eq. 19), assembled on the device.
 
 The discrete equation at a water particle i is eq. 14 applied to P,
 
@@ -7,25 +7,21 @@ The discrete equation at a water particle i is eq. 14 applied to P,
 with c_ij <= 0 from :func:`laplacian_coefficient`. We solve K P = b with K = -L (symmetric positive
 definite once Dirichlet rows exist), so conjugate gradients applies:
 
-- free-surface particles (number-density criterion, see ``sph_predictor``) and retired ones are
-  Dirichlet rows P = 0 (identity row, no column coupling: neighbours add |c_ij| to their diagonal only);
-- wall/dummy neighbours (mass eps_i rho_f d^3 as seen by i, ``wall_mass_seen``) carry the pressure
-  P_w of :func:`wall_pressure_extrapolate` (Adami, Hu & Adams 2012, J. Comput. Phys. 231:7057, eq. 27:
-  Shepard average over the water around w of P_f + the mirror offset f -> w), a known value in the
-  system: K_ii gains |c_iw| and b gains |c_iw| P_w, so K stays symmetric positive definite and CG applies.
-  Its water pressures P_f are the previous step's solution (lagged one step); its offsets (the
-  hydrostatic and wall-normal Neumann part, :func:`wall_pressure_offset`) use this step's v*, so the
-  no-penetration condition acts without lag. Why lagged and not unknowns: substituting eq. 27 into the
-  rows couples i to f through c_iw W_wf / sum W, which is not symmetric (c and W are different
-  functions of r), and CG needs K symmetric. On the first step (no pressure yet, ``have_p`` = 0) the
-  walls carry the pairwise mirror P_w = P_i + offset instead (the known offset goes to b);
+- free-surface particles (number-density criterion, see ``predictor``) and retired ones are Dirichlet
+  rows P = 0 (identity row, no column coupling: neighbours add |c_ij| to their diagonal only);
+- wall/dummy neighbours (mass eps_i rho_f d^3 as seen by i, ``wall_mass_seen``) carry the pairwise
+  mirror P_w = P_i + :func:`wall_pressure_offset` (``water.wall_pressure = "mirror"``, and on the first
+  step: only b gains c_iw times the offset), or a known P_w extrapolated by
+  :func:`wall_pressure_extrapolate` (Adami, Hu & Adams 2012, J. Comput. Phys. 231:7057, eq. 27) from the
+  previous step's pressures (K_ii gains |c_iw|, b gains |c_iw| P_w). They are lagged one step because
+  unknown wall pressures would couple i to f through c_iw W_wf / sum W, which is not symmetric; the
+  offsets use this step's v*, so the no-penetration condition acts without lag;
 - a closed box has no free surface and K has the constant null space; then the first active particle
   (lowest index) is pinned to P = 0, i.e. pressure is gauge pressure relative to it.
 
-``ppe_matvec`` is the matrix-free product z = alpha K x + beta y for ``warp.optim.linear.LinearOperator``;
-``ppe_assemble`` also stores K's off-diagonal entries per row (fixed capacity) in rank space (water
-particles numbered in cell order) for ``ell_matvec`` and for building a ``warp.sparse`` BSR matrix; the
-host measures which is faster.
+``ppe_assemble`` stores K's rows in rank space (water particles numbered in cell order, ``fluid_ranks``)
+as the slot-major ELL matrix of ``kernels.solvers.pcg``, so that a row's columns gather from nearby
+memory whatever order the particles are stored in.
 """
 
 import warp as wp
@@ -160,8 +156,6 @@ def ppe_assemble(
     wall_p: wp.array(dtype=float),
     pressure: wp.array(dtype=float),
     rank_of: wp.array(dtype=wp.int32),
-    ranked: int,
-    write_ell: int,
     capacity: int,
     cols: wp.array2d(dtype=wp.int32),
     vals: wp.array2d(dtype=float),
@@ -172,21 +166,18 @@ def ppe_assemble(
     inv_diag: wp.array(dtype=float),
     x0: wp.array(dtype=float),
 ):
-    """Right-hand side b and diagonal of K (eq. 19), and with ``write_ell`` the off-diagonal entries in
-    the same walk over the list, which shares each c_ij between the diagonal and its column. The entries
-    go to rank-space rows (list row = rank) with rank columns, ELLPACK stored slot-major (``vals[s, r]``) so
-    that consecutive threads of ``ell_matvec`` read consecutive words (coalesced on a GPU; a row-major
-    layout strides by ``capacity`` words); slots past ``row_len`` are not written; Dirichlet neighbours add
-    to K_ii only. With ``ranked`` the outputs (b, K_ii, 1/K_ii, the CG start ``x0`` from the last P) go to
-    row ``rank_of[i]``, else to row i (``x0`` is then ``pressure``). Dirichlet rows get b = 0, K_ii = 1,
+    """Right-hand side b, diagonal and off-diagonal entries of K (eq. 19) in one walk over the list,
+    which shares each c_ij between the diagonal and its column. Rows are ranks (list row = rank), columns
+    the neighbours' ranks, ELLPACK stored slot-major (``vals[s, r]``) so that consecutive threads of
+    ``ell_matvec`` read consecutive words (coalesced on a GPU; a row-major layout strides by ``capacity``
+    words); slots past ``row_len`` are not written; Dirichlet neighbours add to K_ii only. b, K_ii, 1/K_ii
+    and the CG start ``x0`` (the last P) go to row ``rank_of[i]``. Dirichlet rows get b = 0, K_ii = 1,
     P = 0."""
     slot = wp.tid()
     i = grid.sorted_ids[slot]
     if i >= prm.n_fluid:
         return
-    o = i
-    if ranked != 0:
-        o = rank_of[i]
+    o = rank_of[i]
     row = nl.row_of_slot[slot]
     if dirichlet[i] != 0:
         rhs[o] = 0.0
@@ -194,8 +185,7 @@ def ppe_assemble(
         inv_diag[o] = 1.0
         pressure[i] = 0.0
         x0[o] = 0.0
-        if write_ell != 0:
-            row_len[row] = 0
+        row_len[row] = 0
         return
     xi = x_all[i]
     vi = v_star[i]
@@ -217,14 +207,13 @@ def ppe_assemble(
                 kii -= cij
                 kff -= cij
                 div += divergence_pair(vi, v_star[j], mass[j], rho_i, grad_w(xij, prm.h))
-                if write_ell != 0:
-                    if dirichlet[j] == 0:
-                        if n < capacity:
-                            cols[n, row] = rank_of[j]
-                            vals[n, row] = cij
-                            n += 1
-                        else:
-                            wp.atomic_max(overflow, 0, 1)
+                if dirichlet[j] == 0:
+                    if n < capacity:
+                        cols[n, row] = rank_of[j]
+                        vals[n, row] = cij
+                        n += 1
+                    else:
+                        wp.atomic_max(overflow, 0, 1)
             else:
                 # walls carry the water's v*: no divergence share; the Neumann offset
                 # of the mirrored pressure goes to b
@@ -241,8 +230,7 @@ def ppe_assemble(
                     # linear P satisfies the truncated rows near the surface (a
                     # P_w = 0 there acts as a second free surface and pulls P down)
                     wall -= cij * off
-    if write_ell != 0:
-        row_len[row] = n
+    row_len[row] = n
     src = inertial_coefficient(eps) / eps * (prm.rho_f / dt * div
                                               + prm.relaxation * density_error(rho_i, eps * prm.rho_f) / (dt * dt))
     b = -src + wall
@@ -261,50 +249,6 @@ def ppe_assemble(
 @wp.kernel
 def mark_pressure_known(have_p: wp.array(dtype=wp.int32)):
     have_p[0] = 1
-
-
-@wp.kernel
-def ppe_matvec(
-    grid: Grid,
-    prm: SphParams,
-    x_all: wp.array(dtype=wp.vec3),
-    mass: wp.array(dtype=float),
-    density: wp.array(dtype=float),
-    dirichlet: wp.array(dtype=wp.int32),
-    diag: wp.array(dtype=float),
-    xin: wp.array(dtype=float),
-    y: wp.array(dtype=float),
-    z: wp.array(dtype=float),
-    alpha: float,
-    beta: float,
-):
-    """z = alpha K x + beta y, matrix-free (c_ij recomputed from positions)."""
-    slot = wp.tid()
-    i = grid.sorted_ids[slot]
-    if i >= prm.n_fluid:
-        return
-    if dirichlet[i] != 0:
-        z[i] = alpha * xin[i] + beta * y[i]
-        return
-    xi = x_all[i]
-    rho_i = density[i]
-    r2max = prm.radius * prm.radius
-    acc = diag[i] * xin[i]
-    c = grid_cell(grid, xi)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        if j != i and j < prm.n_fluid:
-                            if dirichlet[j] == 0:
-                                xij = xi - x_all[j]
-                                if wp.dot(xij, xij) < r2max:
-                                    acc += laplacian_coefficient(xij, mass[j], rho_i, density[j], prm.h,
-                                                                 prm.eta2) * xin[j]
-    z[i] = alpha * acc + beta * y[i]
 
 
 @wp.kernel
@@ -332,99 +276,3 @@ def fluid_ranks(grid: Grid, n_fluid: int, rank_scan: wp.array(dtype=wp.int32), r
 def from_rank_space(perm: wp.array(dtype=wp.int32), x_r: wp.array(dtype=float), pressure: wp.array(dtype=float)):
     r = wp.tid()
     pressure[perm[r]] = x_r[r]
-
-
-@wp.func
-def ell_row(cols: wp.array2d(dtype=wp.int32), vals: wp.array2d(dtype=float), row_len: wp.array(dtype=wp.int32),
-            diag: wp.array(dtype=float), x: wp.array(dtype=float), r: int):
-    """(K x)_r from the stored row r (slot-major ELL, diagonal apart)."""
-    acc = diag[r] * x[r]
-    for s in range(row_len[r]):
-        acc += vals[s, r] * x[cols[s, r]]
-    return acc
-
-
-@wp.kernel
-def ell_matvec(
-    cols: wp.array2d(dtype=wp.int32),
-    vals: wp.array2d(dtype=float),
-    row_len: wp.array(dtype=wp.int32),
-    diag: wp.array(dtype=float),
-    xin: wp.array(dtype=float),
-    y: wp.array(dtype=float),
-    z: wp.array(dtype=float),
-    alpha: float,
-    beta: float,
-):
-    """z = alpha K x + beta y from the stored rows (Dirichlet rows have no entries and K_ii = 1)."""
-    r = wp.tid()
-    z[r] = alpha * ell_row(cols, vals, row_len, diag, xin, r) + beta * y[r]
-
-
-@wp.kernel
-def ell_to_triplets(
-    cols: wp.array2d(dtype=wp.int32),
-    vals: wp.array2d(dtype=float),
-    row_len: wp.array(dtype=wp.int32),
-    diag: wp.array(dtype=float),
-    capacity: int,
-    t_rows: wp.array(dtype=wp.int32),
-    t_cols: wp.array(dtype=wp.int32),
-    t_vals: wp.array(dtype=float),
-):
-    """COO triplets of the ranked K for ``warp.sparse.bsr_set_from_triplets`` (unused slots: the row's
-    own column with value 0, pruned there)."""
-    r = wp.tid()
-    base = r * (capacity + 1)
-    t_rows[base] = r
-    t_cols[base] = r
-    t_vals[base] = diag[r]
-    n = row_len[r]
-    for s in range(capacity):
-        t_rows[base + 1 + s] = r
-        if s < n:
-            t_cols[base + 1 + s] = cols[s, r]
-            t_vals[base + 1 + s] = vals[s, r]
-        else:
-            t_cols[base + 1 + s] = r
-            t_vals[base + 1 + s] = 0.0
-
-
-@wp.func
-def record_one(it: int, rel: float, converged: bool, stats_i: wp.array(dtype=wp.int32),
-               stats_f: wp.array(dtype=float)):
-    stats_i[0] = stats_i[0] + 1
-    stats_i[1] = stats_i[1] + it
-    stats_i[2] = wp.max(stats_i[2], it)
-    if not converged:
-        stats_i[3] = stats_i[3] + 1
-    stats_i[4] = it
-    stats_f[0] = wp.max(stats_f[0], rel)
-    stats_f[1] = rel
-
-
-@wp.kernel
-def record_cg_device(
-    cur_iter: wp.array(dtype=int),
-    r_norm_sq: wp.array(dtype=float),
-    atol_sq: wp.array(dtype=float),
-    tol: float,
-    stats_i: wp.array(dtype=wp.int32),
-    stats_f: wp.array(dtype=float),
-):
-    """Accumulate CG statistics without a host read: [steps, iterations, max iterations, unconverged
-    steps, last iterations] and [max relative residual, last relative residual]."""
-    it = wp.max(cur_iter[0], 0)
-    rel = tol * wp.sqrt(r_norm_sq[0] / wp.max(atol_sq[0], 1.0e-38))
-    record_one(it, rel, r_norm_sq[0] <= atol_sq[0], stats_i, stats_f)
-
-
-@wp.kernel
-def record_cg_host(
-    it: int,
-    rel: float,
-    converged: int,
-    stats_i: wp.array(dtype=wp.int32),
-    stats_f: wp.array(dtype=float),
-):
-    record_one(it, rel, converged != 0, stats_i, stats_f)
