@@ -1,37 +1,30 @@
-"""The stabilised incompressible SPH water solver (paper sections 3.1-3.3; Asai et al. 2012, J. Appl. Math.
-2012:139583).
+"""The stabilised incompressible SPH water solver (paper sections 3.1-3.3; Asai et al. 2012).
 
-One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no allocation; the step is
-captured in one CUDA graph):
+One step of ``dt`` seconds, every stage on the device (no host read on a GPU, no allocation; on CUDA the
+step is one captured graph):
 
-1. neighbours: pack water + wall/dummy positions (:mod:`~warp_sphdem.solvers.isph_walls`), rebuild the
-   neighbour grid (cell = kernel radius 2.4 d), number the water in cell order, list each particle's
-   neighbours;
+1. neighbours: pack water and wall/dummy positions (:mod:`~warp_sphdem.solvers.isph_walls`), rebuild the
+   grid (cell = kernel radius 2.4 d), number the water in cell order, list each particle's neighbours;
 2. predictor: particle density (eq. 11), free-surface flags, eddy viscosity, v* (eq. 16);
-3. PPE: eq. 19 with the divergence of eq. 12, the Laplacian of eq. 14 and the relaxation alpha =
+3. PPE: eq. 19 with the divergence of eq. 12 and the Laplacian of eq. 14, relaxation alpha =
    ``water.relaxation``, solved by conjugate gradients (:mod:`~warp_sphdem.solvers.isph_ppe`);
 4. corrector: eq. 17 with the pressure gradient below, and the position update x += dt v / eps.
 
-Porosity enters every operator as the per-particle field ``porosity`` (1 for clear water) and the porous
-resistance gamma of eq. 16 as the vec3 field ``resistance`` (per unit mass, m/s^2); the coupling solver
-fills both. ``p.v`` holds the Darcy velocity v_bar = eps v_f (eq. 1); particles move with v_f = v_bar / eps.
+Porosity enters every operator as the field ``porosity`` (1 for clear water) and the porous resistance
+gamma of eq. 16 as the vec3 field ``resistance`` (m/s^2); the coupling solver fills both. ``p.v`` is the
+Darcy velocity v_bar = eps v_f (eq. 1); particles move with v_f = v_bar / eps.
 
-Why it is built so:
-
-- pressure gradient: with ``water.gradient_correction`` the first-order consistent B_i^-T sum_j V_j
-  (P_j - P_i) grad W (Bonet & Lok 1999; in ISPH Lind et al. 2012), exact for a linear P where the free
-  surface cuts the support, so the surface layer at P = 0 is held by the full rho g. It is not pairwise
-  conservative, so the dam-break scene switches it off for eq. 13 as written (symmetric, over rho_i);
-- the density relaxation of eq. 19 acts on compression only: near the free surface the kernel sum reads
-  low without any expansion;
-- wall particles carry the unclamped extension of the water's pressure (a clamp at 0 above the water line
-  makes a second free surface), with a wall-normal Neumann part that is linear inside the water (clipped
-  to approach only it leaves a lift-off mode that grows) and resists only approach at the free surface;
-  in a porous region they count with the apparent density of the particle that sees them (eq. 2), so a
-  bed against a wall rests at hydrostatic pressure;
-- ``water.wall_pressure``: "mirror" (P_w = P_i + offset, pairwise) is the default; "extrapolated" (Adami,
-  Hu & Adams 2012 eq. 27, lagged one step) carries the field's slope along a wall but runs the dam-break
-  front ahead of Martin & Moyce (1952).
+Why so: with ``water.gradient_correction`` grad P is the first-order consistent B_i^-T sum_j V_j (P_j -
+P_i) grad W (Bonet & Lok 1999; in ISPH Lind et al. 2012), exact for a linear P where the free surface cuts
+the support, so the surface layer at P = 0 is held by the full rho g; it is not pairwise conservative, so
+the dam-break scene uses eq. 13 as written (symmetric, over rho_i). The relaxation of eq. 19 acts on
+compression only (near the surface the kernel sum reads low without expansion). Wall particles carry the
+unclamped extension of the water's pressure (a clamp at 0 above the water line is a second free surface),
+with a wall-normal Neumann part linear inside the water (clipped to approach only it leaves a growing
+lift-off mode), and count with the apparent density of the particle that sees them (eq. 2), so a porous
+bed against a wall rests at hydrostatic pressure. ``water.wall_pressure``: "mirror" (P_w = P_i + offset,
+pairwise) is the default; "extrapolated" (Adami, Hu & Adams 2012 eq. 27, lagged one step) carries the
+field's slope along a wall but runs the dam-break front ahead of Martin & Moyce (1952).
 """
 
 from __future__ import annotations

@@ -26,11 +26,11 @@ from warp_sphdem.kernels.solvers.isph.kernel import (SphParams, corrected_gradie
 def keep_inside(b: Boundary, x: wp.vec3, v: wp.vec3, gap: float):
     """No-penetration safeguard: a water particle that would cross a solid wall plane is put back ``gap``
     inside it and loses its velocity into the wall (the floor over an open outlet excepted). The wall
-    particles' pressure holds the water off the walls; where the pore water's pressure field fails to
-    (the sparse, corner-cut supports of a porous bed against two walls and the floor), water particles
-    walked out of the box, tripped the outside guard and left no water to hold the grains. Only a particle
-    past the plane is moved: clamping every particle within ``gap`` of a wall (the first form) held the
-    wall-side water of the narrow permeameter column in place and cut its measured flux by up to 20 %."""
+    particles' pressure holds the water off the walls; where the pore water's pressure field cannot (the
+    sparse, corner-cut supports of a porous bed against two walls and the floor), water particles would
+    walk out of the box, trip the outside guard and leave no water to hold the grains. Only a particle
+    past the plane is moved: clamping every particle within ``gap`` of a wall would hold the wall-side
+    water of a narrow column (the permeameter's) in place and cut its flux by up to 20 %."""
     y = x
     u = v
     for a in range(3):
