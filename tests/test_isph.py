@@ -8,7 +8,7 @@ import warp as wp
 from warp_sphdem.scene.config import from_dict
 from warp_sphdem.solvers.isph import KERNEL_RADIUS_FACTOR
 from warp_sphdem.solvers.isph import lattice_kernel_sum
-from warp_sphdem.solvers.isph import wall_particles
+from warp_sphdem.solvers.isph_walls import wall_particles
 from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
 

@@ -43,11 +43,10 @@ from warp_sphdem.kernels.solvers.isph.kernel import SphParams
 from warp_sphdem.neighbors import NeighborGrid
 from warp_sphdem.solvers.base import Solver
 from warp_sphdem.solvers.isph_ppe import PpeSystem
-from warp_sphdem.solvers.isph_walls import WALL_LAYERS, boundary_particles, wall_particles
+from warp_sphdem.solvers.isph_walls import WALL_LAYERS, boundary_particles
 from warp_sphdem.state import Particles
 
-__all__ = ["IsphSolver", "wall_particles", "lattice_kernel_sum", "sph_params", "KERNEL_RADIUS_FACTOR",
-           "DT_LIMIT_FACTOR"]
+__all__ = ["IsphSolver", "lattice_kernel_sum", "sph_params", "KERNEL_RADIUS_FACTOR", "DT_LIMIT_FACTOR"]
 
 KERNEL_RADIUS_FACTOR = 2.4  # kernel support radius / initial spacing d (paper section 3.2)
 DT_LIMIT_FACTOR = 2.0  # dt_limit = 2 x dt_suggested (CFL up to 2 time.cfl, viscous up to 2 time.viscous_number)
@@ -158,6 +157,8 @@ class IsphSolver(Solver):
         self.slot_rank = wp.zeros(t, dtype=wp.int32, device=dev)
         self.rank_of = wp.zeros(m, dtype=wp.int32, device=dev)
         self.perm = wp.array(np.arange(m, dtype=np.int32), dtype=wp.int32, device=dev)
+        # water.neighbor_capacity: 2.4 d holds 57 particles of the initial lattice, itself included; the ELL
+        # rows store at most one fewer off-diagonals
         self.nl_capacity = capacity
         nl = nbk.NeighborList()
         nl.nbr = wp.zeros((capacity, m), dtype=wp.int32, device=dev)
