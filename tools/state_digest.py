@@ -17,6 +17,11 @@ import sys
 
 import numpy as np
 
+from pathlib import Path
+
+# the checkout's own package, whatever else is installed: the digest is of this tree's code
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 
 def digest(name: str, steps: int, device: str, resolution: str = "ci") -> tuple[str, int]:
     import warp as wp
