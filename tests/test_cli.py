@@ -65,3 +65,23 @@ def test_out_folder_not_overwritten(tmp_path):
     r = _cli(["run", "free-fall", "--device", "cpu", "--quiet", "--out", str(out)], tmp_path)
     assert r.returncode == 2 and "--out" in r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+
+
+def test_run_end_prints_key_results_and_the_commands_to_see_them(tmp_path):
+    out = tmp_path / "gc"
+    r = _cli(["run", "ground-collapse", "--device", "cpu", "--resolution", "ci", "--end-time", "0.05",
+              "--out", str(out)], tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    m = s["metrics"]
+    lines = r.stdout.splitlines()
+    res = lines[lines.index("results:") + 1:]
+    assert res[0] == (f"  soil discharged: {m['discharged_soil_final_kg'] * 1e3:.3g} g of "
+                      f"{m['initial_soil_kg'] * 1e3:.3g} g")
+    for label in ("water discharged", "cavity width", "cavity roof height", "surface settlement", "roof collapses"):
+        assert any(x.startswith(f"  {label}: ") for x in res), label
+    assert f"  roof collapses: {m['roof_collapse_count']}" in res
+    assert f"warp-sphdem render {out}" in r.stdout and f"warp-sphdem export-usd {out}" in r.stdout
+    q = _cli(["run", "free-fall", "--device", "cpu", "--resolution", "ci", "--quiet", "--out", str(tmp_path / "q")],
+             tmp_path)
+    assert q.returncode == 0 and q.stdout == ""

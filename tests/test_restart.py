@@ -298,3 +298,37 @@ def test_resume_refuses_frames_locked_by_another_process(tmp_path):
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_finished_run_extends_with_resume(tmp_path, capsys):
+    """Without time.checkpoint_interval a run still ends with checkpoint.h5 (time.final_checkpoint), so the
+    CLI extends a finished run: to 0.04 s, then --resume to 0.08 s, ends on the last frame of one run to 0.08 s
+    bit for bit."""
+    from warp_sphdem.cli import main
+
+    b = tmp_path / "b"
+    assert main(["run", "bounce", "--device", "cpu", "--quiet", "--end-time", "0.04", "--out", str(b)]) == 0
+    assert load_checkpoint(b / "checkpoint.h5")[1]["time"] == pytest.approx(0.04, rel=1e-12)
+    assert main(["run", "--resume", str(b), "--device", "cpu", "--quiet", "--end-time", "0.08"]) == 0
+    a = tmp_path / "a"
+    assert main(["run", "bounce", "--device", "cpu", "--quiet", "--end-time", "0.08", "--out", str(a)]) == 0
+    fa, fb = _frames(a / "frames.h5"), _frames(b / "frames.h5")
+    assert fa[-1][0] == fb[-1][0] and len(fa) == len(fb)
+    for n in fa[-1][1]["soil"]:
+        np.testing.assert_array_equal(fa[-1][1]["soil"][n], fb[-1][1]["soil"][n], err_msg=n)
+    assert fa[-1][1]["soil"]["velocity"][0, 2] != fa[len(fa) // 2][1]["soil"]["velocity"][0, 2]  # it moved
+    sa = json.loads((a / "summary.json").read_text())
+    sb = json.loads((b / "summary.json").read_text())
+    assert sb["resumed"] == 1 and sa["metrics"] == sb["metrics"]
+
+
+def test_final_checkpoint_off_leaves_nothing_to_resume(tmp_path, capsys):
+    from warp_sphdem.cli import main
+
+    b = tmp_path / "b"
+    assert main(["run", "free-fall", "--device", "cpu", "--quiet", "--resolution", "ci", "--end-time", "0.05",
+                 "--set", "time.final_checkpoint=false", "--out", str(b)]) == 0
+    assert (b / "summary.json").exists() and not (b / "checkpoint.h5").exists()
+    capsys.readouterr()
+    assert main(["run", "--resume", str(b), "--device", "cpu", "--quiet", "--end-time", "0.1"]) == 2
+    assert "checkpoint.h5" in capsys.readouterr().err

@@ -102,6 +102,9 @@ class Simulation:
         self.boundary = self._make_boundary()
         self.status = wp.zeros(gk.GUARD_STATUS_SIZE, dtype=wp.int32, device=self.device)
         self._reset_status()
+        # the pre-settle runs inside _make_solvers; its messages read the step count (before t = 0: 0)
+        self.time = 0.0
+        self.step_count = 0
         self.solvers = self._make_solvers()
         self.dt, self.substeps = self._choose_dt()
         self.speed_limit = self._speed_limit()

@@ -275,7 +275,16 @@ class TimeControl:
     dem_substeps: int = F(0, lo=0, hi=10000, doc="DEM sub-steps per SPH step; 0 derives it from the contact time")
     guard_interval: int = F(50, lo=1, hi=1000000, doc="steps between device-side divergence checks")
     speed_limit: float = F(0.0, lo=0.0, hi=1e6, unit="m/s", doc="divergence bound on particle speed; 0: automatic")
-    checkpoint_interval: float = F(0.0, lo=0.0, hi=1e6, unit="s", doc="simulated time between checkpoints; 0 off")
+    checkpoint_interval: float = F(0.0, lo=0.0, hi=1e6, unit="s",
+                                   doc="simulated time between periodic checkpoints (checkpoint.h5, replaced each "
+                                       "time); 0: none during the run. The final one is time.final_checkpoint's")
+    final_checkpoint: bool = F(True, doc="write checkpoint.h5 at the end of the run, so that `warp-sphdem run "
+                                         "--resume RUN --end-time T` extends it to T; false leaves it out")
+    stop_on_warning: bool = F(False, doc="stop the run (exit 3, last state in last_good.h5) at the first output "
+                                         "frame where a run warning holds (a PPE solve that ended above "
+                                         "water.ppe_tolerance, or a neighbour list at >= 90 % of "
+                                         "soil.contact_capacity or water.neighbor_capacity); false: the run "
+                                         "goes on and lists them in summary.json's `warnings`")
     cuda_graph: bool = F(True, doc="on CUDA, capture runs of steps as CUDA graphs and replay them")
 
 

@@ -350,6 +350,10 @@ class DemSolver:
         """Neighbour-list candidates per particle (host)."""
         return self.count[0].numpy()[self.rank.numpy()[: self.p.count]]
 
+    def list_fill(self) -> tuple[int, int]:
+        """(longest neighbour list now, ``soil.contact_capacity``): the run's near-capacity warning (host)."""
+        return (int(self.list_lengths().max()) if self.p.count else 0), self.capacity
+
     def stats(self) -> dict:
         # no check() here: the summary of a run stopped by an overflow reads these statistics too
         p = self.p

@@ -576,6 +576,10 @@ class IsphSolver:
                 f"entries overflowed (a water particle had {int(ov[1])} particles within the kernel radius, "
                 f"by step {self.sim.step_count}); allowed: 16 .. 512, set at least {int(ov[1])}")
 
+    def list_fill(self) -> tuple[int, int]:
+        """(longest neighbour list now, ``water.neighbor_capacity``): the run's near-capacity warning (host)."""
+        return (int(self.nl.count.numpy().max()) if self.prm.n_fluid else 0), self.nl_capacity
+
     def stats(self) -> dict:
         si = self.stats_i.numpy()
         sf = self.stats_f.numpy()
