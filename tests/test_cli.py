@@ -1,19 +1,25 @@
 """The installed command from an unrelated directory: list and the free-fall run with its outputs."""
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
+
+import warp_sphdem
 
 SUMMARY_KEYS = {"scene", "device", "warp_version", "particles", "modules", "steps", "sim_time", "wall_time",
                 "particle_steps_per_s", "metrics"}
 
 
 def _cli(args, cwd):
+    # the package these tests imported, wherever it was imported from (a checkout or the installed one)
+    env = dict(os.environ, PYTHONPATH=str(Path(warp_sphdem.__file__).resolve().parents[1]))
     return subprocess.run([sys.executable, "-m", "warp_sphdem", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=600)
+                          timeout=600, env=env)
 
 
 def test_list_names_builtin_scenes(tmp_path):
