@@ -185,3 +185,98 @@ def test_porosity_clamped_near_zero_and_one():
     eps_min = 0.2
     k = drag_coefficient(np.array([eps_min, 1.0]), np.array([1.0, 1.0]))
     assert np.all(np.isfinite(k)) and k[1] == 0.0 and k[0] > 0.0
+
+
+# ---- water and coupled side: each case runs with a bounded error or is refused (exit 2) naming its key; the
+# bounds below are those of docs/extremes.md
+
+_DAM = {}
+
+
+def dam_break(tmp_path_factory, name, *sets):
+    """dam-break at ci to t = 0.1 s (T = 1.85), once per setting for the module."""
+    if name not in _DAM:
+        args = [a for s in sets for a in ("--set", s)]
+        _DAM[name] = run_cli(tmp_path_factory.mktemp(name), "dam-break", "--resolution", "ci", "--end-time", "0.1",
+                             *args)
+    return _DAM[name]
+
+
+def test_cfl_at_and_above_the_limit(tmp_path_factory, tmp_path, capsys):
+    code0, _, base = dam_break(tmp_path_factory, "default")
+    code, out, s = dam_break(tmp_path_factory, "cfl1", "time.cfl=1.0")
+    assert code0 == 0 and code == 0 and s["status"] == "completed"
+    # 5x the CFL number, capped by the output interval of 2.5 ms (whole steps per frame): 3x the step
+    assert s["dt"] == pytest.approx(3.0 * base["dt"], rel=1e-9)
+    m, m0 = s["metrics"], base["metrics"]
+    # 3x the default step: the front within 0.01 a of the default's rms error against Martin & Moyce, the
+    # volume within 3 % (the compression this step allows fills the neighbour list near its capacity: warned)
+    assert abs(m["front_rms_error"] - m0["front_rms_error"]) < 0.01
+    assert m["volume_drift_rel"] < 0.03 and m["density_interior_dev_max"] < 0.04
+    assert all(w.startswith("water.neighbor_capacity:") for w in s["warnings"])
+    code, out, _ = run_cli(tmp_path, "dam-break", "--resolution", "ci", "--set", "time.cfl=1.5", name="cfl15")
+    assert code == 2 and not out.exists() and "time.cfl" in capsys.readouterr().err
+    # a fixed step above the water's stable limit (2 x time.cfl) is refused, or reduced with a warning
+    code, out, _ = run_cli(tmp_path, "dam-break", "--resolution", "ci", "--set", "time.dt=0.005",
+                           "--set", "time.auto_dt=false", name="dt")
+    err = capsys.readouterr().err
+    assert code == 2 and not out.exists() and "time.dt" in err and "stable limit" in err and "water" in err
+
+
+def test_viscosity_zero_and_hundred_times_water(tmp_path_factory):
+    _, _, base = dam_break(tmp_path_factory, "default")
+    code0, _, s0 = dam_break(tmp_path_factory, "nu0", "water.kinematic_viscosity=0")
+    code1, _, s1 = dam_break(tmp_path_factory, "nu100", "water.kinematic_viscosity=1e-4")
+    assert code0 == 0 and code1 == 0 and s0["warnings"] == [] and s1["warnings"] == []
+    f = base["metrics"]["front"][-1][1]
+    # inviscid: water's own viscosity is negligible at this scale (Re ~ 1e4): the same front to 0.5 %
+    assert s0["metrics"]["front"][-1][1] == pytest.approx(f, rel=0.005)
+    assert abs(s0["metrics"]["front_rms_error"] - base["metrics"]["front_rms_error"]) < 0.002
+    # 100x: the front is held back (1.4 % at T = 1.85), never ahead; the volume stays within 1 %
+    f1 = s1["metrics"]["front"][-1][1]
+    assert 0.95 * f < f1 < 0.995 * f
+    assert s1["metrics"]["front_rms_error"] < 0.05 and s1["metrics"]["volume_drift_rel"] < 0.01
+
+
+def test_ppe_cap_of_one_iteration_is_warned_and_bounded(tmp_path_factory):
+    _, _, base = dam_break(tmp_path_factory, "default")
+    code, _, s = dam_break(tmp_path_factory, "cap1", "water.ppe_max_iterations=1")
+    assert code == 0 and s["status"] == "completed"
+    assert s["solver_stats"]["water"]["cg_unconverged_steps"] == s["steps"]
+    assert any(w.startswith("PPE:") for w in s["warnings"])
+    # one Jacobi-preconditioned step per solve: the pressure is far from solved (residual ~1), the front
+    # stays within 0.03 a of the converged run's error, the volume within 2 %
+    assert abs(s["metrics"]["front_rms_error"] - base["metrics"]["front_rms_error"]) < 0.03
+    assert s["metrics"]["volume_drift_rel"] < 0.02
+
+
+def test_ppe_tolerance_below_float32_floor(tmp_path_factory, tmp_path, capsys):
+    code, out, _ = run_cli(tmp_path, "dam-break", "--resolution", "ci", "--set", "water.ppe_tolerance=1e-10",
+                           name="tol10")
+    assert code == 2 and not out.exists() and "water.ppe_tolerance" in capsys.readouterr().err
+    _, _, base = dam_break(tmp_path_factory, "default")
+    code, _, s = dam_break(tmp_path_factory, "tol8", "water.ppe_tolerance=1e-8")
+    assert code == 0 and s["status"] == "completed"
+    assert [w for w in s["warnings"] if w.startswith("water.ppe_tolerance:")]
+    # more iterations for the same flow as 1e-6: the front agrees to 1e-6 a
+    assert s["solver_stats"]["water"]["cg_iterations_mean"] > base["solver_stats"]["water"]["cg_iterations_mean"]
+    assert s["metrics"]["front_rms_error"] == pytest.approx(base["metrics"]["front_rms_error"], abs=1e-6)
+
+
+def test_float32_pressure_solve_true_residual_floor():
+    # the floor the tolerance warning names: the CG's own residual reaches 1e-8, the true one stays near 2e-6
+    from warp_sphdem.runner import PPE_FLOAT32_FLOOR
+    from warp_sphdem.scene.loading import load_scene
+    from warp_sphdem.simulation import Simulation
+
+    sc = load_scene("dam-break", resolution="ci", overrides=["water.ppe_tolerance=1e-8"], gpu=False).scene
+    sim = Simulation(sc, "cpu", log=lambda m: None)
+    w = sim.solvers["water"]
+    for _ in range(10):
+        sim.step()
+    K, b = w.dense_operator()
+    x = np.zeros(w.n)
+    x[w.perm.numpy()[: w.n]] = w.x_r.numpy()[: w.n]
+    true = np.linalg.norm(b - K @ x) / np.linalg.norm(b)
+    assert w.stats()["cg_residual_rel_last"] <= 1e-8
+    assert PPE_FLOAT32_FLOOR <= true < 5.0 * PPE_FLOAT32_FLOOR

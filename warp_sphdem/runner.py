@@ -13,7 +13,8 @@ Run warnings (``summary.json``'s ``warnings``, printed to stderr at the end; the
 "completed"): a PPE solve that ended unconverged (``cg_unconverged_steps`` > 0 in the water solver's
 statistics), and a neighbour list that reached 90 % of its capacity (the DEM contact list against
 ``soil.contact_capacity``, the water list against ``water.neighbor_capacity``; their longest list is
-sampled at every output frame). With ``time.stop_on_warning`` the first frame where one holds stops the
+sampled at every output frame), and a ``water.ppe_tolerance`` below the float32 floor of the pressure
+solve (``PPE_FLOAT32_FLOOR``). With ``time.stop_on_warning`` the first frame where one holds stops the
 run instead (status "stopped", exit 3, the state of that frame in ``last_good.h5``).
 """
 
@@ -33,11 +34,15 @@ from warp_sphdem.scene.config import to_dict
 from warp_sphdem.scene.loading import load_scene
 from warp_sphdem.scene.tomlw import dumps
 
-__all__ = ["RunOptions", "run", "RunResult", "LIST_FILL_WARN"]
+__all__ = ["RunOptions", "run", "RunResult", "LIST_FILL_WARN", "PPE_FLOAT32_FLOOR"]
 
 # fraction of a neighbour list's capacity at which the run warns: a list this full is one denser packing
 # or one faster compression away from the overflow that stops a run
 LIST_FILL_WARN = 0.9
+
+# float32 pressure solves: the true relative residual |b - K p| / |b| stays near 2e-6 however far the
+# CG's recursive residual falls (docs/extremes.md); a tolerance below this floor is warned of
+PPE_FLOAT32_FLOOR = 1e-6
 
 # the list each solver's list_fill() measures, named by the scene key that sets its capacity
 _LIST_KEYS = {"soil": "soil.contact_capacity", "water": "water.neighbor_capacity"}
@@ -428,6 +433,12 @@ class RunWatch:
                        f"water.ppe_max_iterations = {self.sim.scene.water.ppe_max_iterations}): the pressure, "
                        f"hence the flow, is not resolved to the tolerance; raise water.ppe_max_iterations or "
                        f"water.ppe_tolerance")
+        tol = float(self.sim.scene.water.ppe_tolerance)
+        if water is not None and tol < PPE_FLOAT32_FLOOR:
+            out.append(f"water.ppe_tolerance: {tol:.3g} is below the float32 floor of the pressure solve (true "
+                       f"relative residual about {PPE_FLOAT32_FLOOR:g} and above): the solves stop on a recursive "
+                       f"residual the true one does not reach, at more iterations than {PPE_FLOAT32_FLOOR:g} takes "
+                       f"for the same pressure")
         for name, (n, cap, step, t) in self.fill.items():
             if cap and n >= LIST_FILL_WARN * cap:
                 key = _LIST_KEYS.get(name, name)

@@ -229,7 +229,12 @@ class Water:
     kinematic_viscosity: float = F(1.0e-6, lo=0.0, hi=10.0, unit="m^2/s")
     spacing: float = F(0.003, lo=1e-6, hi=10.0, unit="m", doc="initial particle spacing d; kernel radius 2.4 d")
     relaxation: float = F(0.01, lo=0.0, hi=1.0, doc="stabilised-ISPH density relaxation alpha (eq. 19)")
-    ppe_tolerance: float = F(1e-6, lo=1e-12, hi=1e-1, doc="CG relative residual tolerance")
+    # float32 CG: below 1e-8 the recursive residual the solver stops on has long parted from the true one
+    # (|b - K p| / |b| stays near 2e-6, docs/extremes.md); tolerances below 1e-6 run with a run warning
+    ppe_tolerance: float = F(1e-6, lo=1e-8, hi=1e-1,
+                             doc="CG relative residual tolerance; in float32 the true residual does not fall "
+                                 "much below 1e-6, so smaller values cost iterations without changing the "
+                                 "pressure (a run warning says so)")
     ppe_max_iterations: int = F(500, lo=1, hi=100000)
     neighbor_capacity: int = F(80, lo=16, hi=512,
                                doc="neighbour-list entries per water particle (particles within the kernel "
@@ -282,8 +287,9 @@ class TimeControl:
                                          "--resume RUN --end-time T` extends it to T; false leaves it out")
     stop_on_warning: bool = F(False, doc="stop the run (exit 3, last state in last_good.h5) at the first output "
                                          "frame where a run warning holds (a PPE solve that ended above "
-                                         "water.ppe_tolerance, or a neighbour list at >= 90 % of "
-                                         "soil.contact_capacity or water.neighbor_capacity); false: the run "
+                                         "water.ppe_tolerance, a neighbour list at >= 90 % of "
+                                         "soil.contact_capacity or water.neighbor_capacity, or a "
+                                         "water.ppe_tolerance below 1e-6, the float32 floor); false: the run "
                                          "goes on and lists them in summary.json's `warnings`")
     cuda_graph: bool = F(True, doc="on CUDA, capture runs of steps as CUDA graphs and replay them")
 
