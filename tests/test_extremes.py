@@ -280,3 +280,143 @@ def test_float32_pressure_solve_true_residual_floor():
     true = np.linalg.norm(b - K @ x) / np.linalg.norm(b)
     assert w.stats()["cg_residual_rel_last"] <= 1e-8
     assert PPE_FLOAT32_FLOOR <= true < 5.0 * PPE_FLOAT32_FLOOR
+
+
+def _sphere_ode(rho_s, eps, t_end, d=0.003, rho_f=1000.0, g=9.81, dt=1e-4):
+    """Speed (m/s) at 0.01 s intervals of one sphere released from rest under its buoyant weight and the
+    solver's own drag law at porosity eps (the reference of the settling-sphere metric, integrated)."""
+    from warp_sphdem.solvers.closures import particle_drag_force
+
+    vol = math.pi * d ** 3 / 6.0
+    m, w = rho_s * vol, (rho_s - rho_f) * vol * g
+    speeds = np.geomspace(1e-6, 5.0, 3000)
+    drag = particle_drag_force(np.full_like(speeds, eps), speeds, d=d, rho_f=rho_f)
+    v, out = 0.0, [0.0]
+    per = int(round(0.01 / dt))
+    for k in range(1, int(round(t_end / dt)) + 1):
+        v += dt * (w - float(np.interp(v, speeds, drag))) / m
+        if k % per == 0:
+            out.append(v)
+    return np.asarray(out)
+
+
+@pytest.mark.parametrize("rho_s", [1050.0, 8000.0])
+def test_soil_water_density_ratio(tmp_path, rho_s):
+    # one sphere in the ci water column: ratio 1.05 (nearly neutrally buoyant: the explicit drag sets the DEM
+    # sub-step) and 8 (reaches 0.77 m/s before the floor)
+    code, out, s = run_cli(tmp_path, "settling-sphere", "--resolution", "ci", "--end-time", "0.2",
+                           "--set", f"soil.density={rho_s}")
+    assert code == 0 and s["status"] == "completed" and s["warnings"] == []
+    curve = np.asarray(s["metrics"]["velocity_curve"])
+    assert np.all(np.isfinite(curve))
+    ref = _sphere_ode(rho_s, 0.995, 0.2)
+    n = min(len(ref), len(curve))
+    rel = curve[1:n, 1] / ref[1:n] - 1.0
+    if rho_s > 2000.0:
+        # within 2 % of the point-sphere equation of motion from 0.05 s to 0.2 s (1 % measured; 3 % at 0.01 s)
+        assert np.all(np.abs(rel[4:]) < 0.02)
+    else:
+        # the start is quicker than the point sphere's (x4.8 at 0.01 s, +18 % at 0.1 s), then it closes
+        # on the terminal speed: within 5 % of the integrated speed at 0.2 s, never above the terminal speed
+        assert abs(rel[-1]) < 0.05 and rel[-1] < rel[len(rel) // 2] < rel[0]
+        from warp_sphdem.solvers.closures import terminal_velocity
+
+        assert curve[:, 1].max() < terminal_velocity(0.995, rho_s=rho_s)
+
+
+def _energy(out):
+    """(KE + gravitational PE) per frame of the soil (J, PE from z = 0), and the largest grain-grain and
+    grain-floor overlap of the last frame relative to the mean diameter."""
+    with h5py.File(out / "frames.h5", "r") as f:
+        e = []
+        for key in sorted(f["frames"]):
+            g = f["frames"][key]["soil"]
+            x, v = g["position"][()].astype(np.float64), g["velocity"][()].astype(np.float64)
+            r = g["radius"][()].astype(np.float64)
+            m = 2600.0 * 4.0 / 3.0 * math.pi * r ** 3
+            e.append(0.5 * (m * (v ** 2).sum(1)).sum() + (m * 9.81 * x[:, 2]).sum())
+    gap = np.linalg.norm(x[:, None] - x[None], axis=2) - (r[:, None] + r[None])
+    np.fill_diagonal(gap, np.inf)
+    d = 2.0 * r.mean()
+    return np.asarray(e), max(-gap.min(), 0.0) / d, max((r - x[:, 2]).max(), 0.0) / d
+
+
+def test_contact_stiffness_x10_x100_with_automatic_dt_in_a_packed_box(tmp_path):
+    # 1,172 grains of 10 mm packed hcp at contact in the closed box of ground-collapse-dry (the outlet opens
+    # at 0.3 s), 30 ms: the lattice settles against the walls and gravity compresses it
+    box = ("regions=[{phase='soil', shape='box', lo=[0.0, 0.0, 0.0], hi=[0.3, 0.05, 0.07], spacing=0.01, "
+           "packing='hcp'}]")
+    runs = {}
+    for k in (1e3, 1e4, 1e5):
+        code, out, s = run_cli(tmp_path, "ground-collapse-dry", "--resolution", "ci", "--end-time", "0.03",
+                               "--set", box, "--set", "soil.diameter_spread=0", "--set", "time.output_interval=0.005",
+                               "--set", f"soil.stiffness={k}", name=f"k{k:g}")
+        assert code == 0 and s["status"] == "completed" and s["warnings"] == []
+        assert s["particles"]["soil"] >= 1000
+        runs[k] = (s, *_energy(out))
+    for k in (1e3, 1e4, 1e5):
+        s, e, ovl, wall = runs[k]
+        # no energy is created: kinetic + gravitational never above the start (the springs hold the rest)
+        assert np.all(e <= e[0] + 1e-9 * abs(e[0]))
+        if k > 1e3:
+            # the automatic step follows the contact time, t_c ~ k^-1/2
+            assert s["dt"] == pytest.approx(runs[k / 10][0]["dt"] / math.sqrt(10.0), rel=0.02)
+            # the overlap falls with the stiffness: 6.2, then 4.7 times per decade (measured; sqrt(10) for an
+            # impact, 10 at rest)
+            assert ovl < runs[k / 10][2] / 3.0 and wall < runs[k / 10][3] / 3.0
+    assert runs[1e3][2] < 0.01 and runs[1e5][2] < 5e-4
+
+
+def test_kappa_100_with_30_percent_size_spread(tmp_path):
+    # the coupled ground collapse at ci (kappa 100 at 3 mm is 333 at its 10 mm grains, Bond number ~58)
+    code, out, s = run_cli(tmp_path, "ground-collapse", "--resolution", "ci", "--end-time", "0.2",
+                           "--set", "soil.kappa=100", "--set", "soil.diameter_spread=0.3")
+    assert code == 0 and s["status"] == "completed" and s["warnings"] == []
+    m = s["metrics"]
+    fr = last_frame(out)
+    r = fr["radius"]
+    assert r.max() / r.min() == pytest.approx(1.3 / 0.7, rel=0.05)
+    live = fr["active"] != 0
+    assert_finite_in_box(fr, [0.0, 0.0, 0.0], [0.3, 0.05, 0.25], 0.01)
+    # mass: what left through the outlet and what is in the box add up to the fill
+    ms = 2600.0 * 4.0 / 3.0 * math.pi * r.astype(np.float64) ** 3
+    assert ms[~live].sum() == pytest.approx(m["discharged_soil_final_kg"], rel=1e-5)
+    assert ms.sum() == pytest.approx(m["initial_soil_kg"], rel=1e-5)
+    # no energy source: every grain slower than free fall through the box height
+    assert np.linalg.norm(fr["velocity"][live], axis=1).max() < math.sqrt(2.0 * 9.81 * 0.25)
+    wf = last_frame(out, "water")
+    assert np.all(np.isfinite(wf["position"])) and np.all(np.isfinite(wf["velocity"]))
+
+
+def test_water_column_falling_on_a_packed_bed(tmp_path):
+    # ground-collapse at ci without the outlet: the settled bed to 40 mm, a 100 mm water column above it at
+    # 0.1 m falls on it at 1.2 m/s (t = 0.12 s) and soaks in
+    regions = ("regions=[{phase='soil', shape='box', lo=[0.0, 0.0, 0.0], hi=[0.3, 0.05, 0.042], spacing=0.0105, "
+               "jitter=0.02}, {phase='water', shape='box', lo=[0.0, 0.0, 0.1], hi=[0.08, 0.05, 0.2]}]")
+    code, out, s = run_cli(tmp_path, "ground-collapse", "--resolution", "ci", "--end-time", "0.2",
+                           "--set", "domain.outlet={shape='none'}", "--set", regions,
+                           "--set", "time.output_interval=0.01")
+    assert code == 0 and s["status"] == "completed" and s["warnings"] == []
+    with h5py.File(out / "frames.h5", "r") as f:
+        keys = sorted(f["frames"])
+        w0 = f["frames"][keys[0]]["water"]["position"][()].astype(np.float64)
+        s0 = f["frames"][keys[0]]["soil"]
+        top0 = float(np.percentile(s0["position"][()][:, 2] + s0["radius"][()], 95))
+        for key in keys:
+            g = f["frames"][key]
+            t = float(g.attrs["time"])
+            w, so = g["water"], g["soil"]
+            xw, vw = w["position"][()].astype(np.float64), w["velocity"][()]
+            assert w["active"][()].all() and so["active"][()].all()  # nothing leaves a closed box
+            assert np.all(np.isfinite(xw)) and np.all(np.isfinite(vw))
+            assert np.all(xw >= -1e-3) and np.all(xw <= np.array([0.3, 0.05, 0.25]) + 1e-3)
+            # no energy source: no water faster than a fall from its top to the floor
+            assert np.linalg.norm(vw, axis=1).max() < math.sqrt(2.0 * 9.81 * 0.2)
+            if t <= 0.06:  # free fall of the column before it meets the bed: its centre drops g t^2 / 2
+                assert w0[:, 2].mean() - xw[:, 2].mean() == pytest.approx(0.5 * 9.81 * t * t, abs=1e-3)
+            xs = so["position"][()]
+            assert np.all(np.isfinite(xs)) and np.all(xs[:, 2] > 0.0)
+        # the water reached the bed and went in, and the bed's surface stayed within a grain of where it was
+        assert (xw[:, 2] < top0).mean() > 0.2
+        top = float(np.percentile(xs[:, 2] + so["radius"][()], 95))
+        assert abs(top - top0) < 0.01
