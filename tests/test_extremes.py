@@ -1,5 +1,5 @@
-"""Numerical stability at the extremes of the parameter space: every case must give finite, bounded,
-physically sensible results (issue: speed against accuracy, numerical stability at the extremes)."""
+"""Numerical stability at the extremes of the parameter space: every case gives finite, bounded, physically
+sensible results or is refused (exit 2) naming its key; docs/extremes.md tabulates the outcomes and bounds."""
 
 import json
 import math

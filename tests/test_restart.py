@@ -278,8 +278,8 @@ def test_sigkill_mid_write_leaves_resumable_checkpoint(tmp_path):
                     reason="HDF5 file locking is switched off in this environment")
 def test_resume_refuses_frames_locked_by_another_process(tmp_path):
     """A frames.h5 held open elsewhere (a viewer or a render while the run is resumed) is whole: the resume
-    stops with exit 2 and leaves it in place instead of setting it aside as damaged (session 17: a render
-    running beside a resume cost the resumed run its earlier frames)."""
+    stops with exit 2 and leaves it in place instead of setting it aside as damaged (which would cost the
+    resumed run its earlier frames)."""
     from warp_sphdem.io.checkpoint import prune_frames
     from warp_sphdem.scene.config import SceneError
 
