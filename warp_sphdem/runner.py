@@ -433,8 +433,8 @@ class RunWatch:
                        f"water.ppe_max_iterations = {self.sim.scene.water.ppe_max_iterations}): the pressure, "
                        f"hence the flow, is not resolved to the tolerance; raise water.ppe_max_iterations or "
                        f"water.ppe_tolerance")
-        tol = float(self.sim.scene.water.ppe_tolerance)
-        if water is not None and tol < PPE_FLOAT32_FLOOR:
+        tol = float(self.sim.scene.water.ppe_tolerance) if water is not None else 1.0
+        if tol < PPE_FLOAT32_FLOOR:
             out.append(f"water.ppe_tolerance: {tol:.3g} is below the float32 floor of the pressure solve (true "
                        f"relative residual about {PPE_FLOAT32_FLOOR:g} and above): the solves stop on a recursive "
                        f"residual the true one does not reach, at more iterations than {PPE_FLOAT32_FLOOR:g} takes "
