@@ -106,3 +106,20 @@ def test_overflow_during_presettle_exits_3_and_writes_nothing(tmp_path, capsys):
     assert "soil.contact_capacity: 4 neighbour-list entries overflowed" in err
     assert "during set-up" in err and "nothing written" in err
     assert "Traceback" not in err and "error:" not in err
+
+
+def test_resumed_run_keeps_the_warnings_of_its_first_part(tmp_path):
+    code, out, s = run_cli(tmp_path, "hydrostatic", "--end-time", "0.02", "--set", "water.neighbor_capacity=62",
+                           "--set", "water.ppe_max_iterations=40")
+    assert code == 0 and len(s["warnings"]) == 2
+    code = main(["run", "--resume", str(out), "--device", "cpu", "--quiet", "--end-time", "0.03"])
+    s2 = json.loads((out / "summary.json").read_text())
+    assert code == 0 and s2["resumed"] == 1 and s2["sim_time"] == pytest.approx(0.03)
+    # the list peak seen before the resume point is still reported, once; the PPE count covers the whole run
+    assert [w for w in s2["warnings"] if w.startswith("water.neighbor_capacity:")]
+    assert len(s2["warnings"]) == 2
+    st, st2 = s["solver_stats"]["water"], s2["solver_stats"]["water"]
+    assert st2["cg_unconverged_steps"] > st["cg_unconverged_steps"] > 0
+    assert f"PPE: {st2['cg_unconverged_steps']} of {st2['ppe_steps']} " in s2["warnings"][0]
+    assert s2["list_fill_max"]["water.neighbor_capacity"]["longest"] >= \
+        s["list_fill_max"]["water.neighbor_capacity"]["longest"]

@@ -291,6 +291,12 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
         ck_every = max(1, int(round(t_cfg.checkpoint_interval / sim.dt)))
     snap = Snapshot(sim)
     watch = RunWatch(sim)
+    prev = None
+    if resume_dir is not None and (out / "summary.json").exists():
+        import json
+
+        prev = json.loads((out / "summary.json").read_text())
+        watch.seed(prev.get("list_fill_max", {}))  # the peaks seen before the resume point stay reported
     status = "completed"
     exit_code = 0
     message = ""
@@ -343,15 +349,9 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
     res = {}
     for m in metrics:
         res.update(m.result(sim))
+    # the PPE counts travel with the checkpoint and the list peaks with summary.json: a resumed run's
+    # warnings cover the whole run
     warnings = watch.warnings()
-    prev = None
-    if resume_dir is not None and (out / "summary.json").exists():
-        import json
-
-        prev = json.loads((out / "summary.json").read_text())
-        # the PPE counts travel with the checkpoint; a list fill seen before the resume point stays reported
-        warnings = list(dict.fromkeys([w for w in prev.get("warnings", []) if not w.startswith("PPE:")]
-                                      + warnings))
     summary = {
         "scene": scene.scene.name,
         "status": status,
@@ -416,6 +416,17 @@ class RunWatch:
             cur = self.fill.get(name)
             if cur is None or n > cur[0]:
                 self.fill[name] = [int(n), int(cap), int(sim.step_count), float(sim.time)]
+            else:
+                cur[1] = int(cap)  # the capacity of this run (a resumed run may set another)
+
+    def seed(self, report: dict):
+        """Start from the peaks of an earlier :meth:`fill_report` (a resumed run's summary.json)."""
+        names = {v: k for k, v in _LIST_KEYS.items()}
+        for key, r in report.items():
+            try:
+                self.fill[names.get(key, key)] = [int(r["longest"]), int(r["capacity"]), -1, float(r["time"])]
+            except (KeyError, TypeError, ValueError):
+                continue
 
     def fill_report(self) -> dict:
         return {_LIST_KEYS.get(k, k): {"longest": v[0], "capacity": v[1], "fraction": v[0] / v[1] if v[1] else 0.0,

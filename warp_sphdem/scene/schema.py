@@ -284,7 +284,9 @@ class TimeControl:
                                    doc="simulated time between periodic checkpoints (checkpoint.h5, replaced each "
                                        "time); 0: none during the run. The final one is time.final_checkpoint's")
     final_checkpoint: bool = F(True, doc="write checkpoint.h5 at the end of the run, so that `warp-sphdem run "
-                                         "--resume RUN --end-time T` extends it to T; false leaves it out")
+                                         "--resume RUN --end-time T` extends it to T; false leaves it out "
+                                         "(a run with periodic checkpoints, or a resumed one, still ends "
+                                         "with one: its checkpoint then matches its last frame)")
     stop_on_warning: bool = F(False, doc="stop the run (exit 3, last state in last_good.h5) at the first output "
                                          "frame where a run warning holds (a PPE solve that ended above "
                                          "water.ppe_tolerance, a neighbour list at >= 90 % of "
