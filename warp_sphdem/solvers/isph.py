@@ -300,6 +300,10 @@ class IsphSolver(Solver):
                 f"entries overflowed (a water particle had {int(ov[1])} particles within the kernel radius, "
                 f"by step {step}); allowed: 16 .. 512, set at least {int(ov[1])}")
 
+    def list_fill(self) -> tuple[int, int]:
+        """(longest neighbour list now, ``water.neighbor_capacity``): the run's near-capacity warning (host)."""
+        return (int(self.nl.count.numpy().max()) if self.prm.n_fluid else 0), self.nl_capacity
+
     def stats(self) -> dict:
         return {"ppe_mode": "ell", "ppe_preconditioner": self.preconditioner, "wall_particles": self.n_wall,
                 **self.ppe.stats()}
