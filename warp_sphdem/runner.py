@@ -358,7 +358,7 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
         "message": message,
         "warnings": warnings,
         "device": str(device),
-        "device_name": sim.device.name if hasattr(sim.device, "name") else str(device),
+        "device_name": sim.device.name,
         "warp_version": wp.__version__,
         "resolution": scene.preset,
         "particles": sim.particle_counts(),
@@ -410,9 +410,10 @@ class RunWatch:
 
     def observe(self, sim):
         for name, s in sim.solvers.items():
-            if not hasattr(s, "list_fill"):
+            fill = s.list_fill()
+            if fill is None:
                 continue
-            n, cap = s.list_fill()
+            n, cap = fill
             cur = self.fill.get(name)
             if cur is None or n > cur[0]:
                 self.fill[name] = [int(n), int(cap), int(sim.step_count), float(sim.time)]
@@ -435,7 +436,7 @@ class RunWatch:
     def warnings(self) -> list:
         out = []
         water = self.sim.solvers.get("water")
-        st = water.stats() if water is not None and hasattr(water, "stats") else {}
+        st = water.stats() if water is not None else {}
         bad = int(st.get("cg_unconverged_steps", 0) or 0)
         if bad:
             out.append(f"PPE: {bad} of {st.get('ppe_steps', 0)} pressure solves ended unconverged (relative "

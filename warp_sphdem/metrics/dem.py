@@ -177,7 +177,7 @@ class Cohesion:
 
     def frame(self, sim, fields):
         dem = sim.solvers.get("soil")
-        if dem is not None and hasattr(dem, "nbridge"):
+        if dem is not None and "dem" in sim.model.parts:  # the DEM keeps bridge counts, the ballistic solver none
             nb = dem.nbridge[dem.cur].numpy()[: sim.soil.count]
             live = fields["soil"]["active"] != 0
             self.bridges = float(nb[live].mean()) if live.any() else 0.0

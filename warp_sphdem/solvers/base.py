@@ -33,6 +33,10 @@ class Solver:
         """Raise on a condition found on the device since the last check (e.g. a neighbour-list overflow,
         naming the scene key); ``step`` is the current step number, for the message. Synchronises."""
 
+    def list_fill(self) -> tuple[int, int] | None:
+        """(longest neighbour list now, its capacity), or None for a solver without a list. Synchronises."""
+        return None
+
     def stats(self) -> dict:
         """Host-side statistics for ``summary.json`` (may synchronise; called per frame)."""
         return {}
