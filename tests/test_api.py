@@ -70,9 +70,9 @@ def test_snippet_runs(tmp_path, monkeypatch, capsys):
     assert water["velocity"][:, 2].min() < 0.0 and water["pressure"].max() > 0.0
     assert result.exit_code == 0 and result.summary["status"] == "completed"
     assert result.out_dir == Path("runs/dam-break")
-    assert {"frames.h5", "scene.toml", "summary.json"} <= {p.name for p in (tmp_path / "runs/dam-break").iterdir()}
+    assert {"checkpoint.h5", "frames.h5", "scene.toml", "summary.json"} <= {p.name for p in (tmp_path / "runs/dam-break").iterdir()}
     assert result.summary["sim_time"] == pytest.approx(0.05, abs=1e-9)
-    assert "0 ['frames.h5', 'scene.toml', 'summary.json']" in capsys.readouterr().out
+    assert "0 ['checkpoint.h5', 'frames.h5', 'scene.toml', 'summary.json']" in capsys.readouterr().out
 
 
 def test_numpy_names_a_missing_phase_or_field():
