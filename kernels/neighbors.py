@@ -2,34 +2,34 @@
 
 The grid is dense over a bounding box; cell coordinates are clamped to it, so particles outside the box
 land in border cells. Clamping is monotone and 1-Lipschitz in cell units, so two points closer than one
-cell size still sit in the same or adjacent cells and the 27-cell query stays exact. The host caps the
-cell count (memory stays bounded for a huge domain with few particles) by enlarging cells, which keeps the
-query exact and only adds candidates.
+cell size still sit in the same or adjacent cells and the 27-cell walk stays exact. The host caps the cell
+count (memory stays bounded for a huge domain with few particles) by enlarging cells, which keeps the walk
+exact and only adds candidates. Retired particles (``active[i] == 0``) get the key ``cell_count`` and sort
+past every cell: no walk sees them.
 
-Retired particles (``active[i] == 0``) get the key ``cell_count`` and sort past every cell: no query
-sees them.
-
-Cell ranges are built from a histogram and an exclusive scan, so every cell, empty or not, has
+Cell ranges come from a histogram and an exclusive scan, so every cell, empty or not, has
 ``cell_start[c] <= cell_end[c] == cell_start[c + 1]``: the three x-adjacent cells of a row form one
-contiguous range of sorted slots. A query therefore walks 9 rows instead of 27 cells::
+contiguous range of sorted slots, and a walk over the 27 cells around a point reads 9 row ranges. The walk
+is written once, as a query in the style of Warp's ``hash_grid_query``::
 
-    c = grid_cell(grid, x)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            rng = grid_row_range(grid, c, dy, dz)
-            for k in range(rng[0], rng[1]):
-                j = grid.sorted_ids[k]
-                ...  # filter by distance
+    q = grid_query(grid, x)
+    while True:
+        q = grid_query_next(grid, q)
+        j = q.index  # a candidate: the caller filters by distance
+        if j < 0:
+            break
+        ...
 
-(``grid_cell_id`` + ``cell_start``/``cell_end`` per cell gives the same candidates, 27 loops.)
+It visits rows in (dz, dy) order, each row's slots in sorted order (x-cell, then particle order), so every
+sum over the walk is formed in the same order on every device. A Warp function receives its struct
+argument by value, hence the query is returned rather than advanced in place.
 """
 
 import warp as wp
 
-from warp_sphdem.kernels import GRID_LOOP_MAX_UNROLL
-
-# the cell sweeps: see GRID_LOOP_MAX_UNROLL
-wp.set_module_options({"max_unroll": GRID_LOOP_MAX_UNROLL})
+# max_unroll 1: the neighbour walks stay loops instead of one copy of the pair body per cell (fewer
+# registers and spills on the GPU, a third of the CPU compile time, the same operations in the same order)
+wp.set_module_options({"max_unroll": 1})
 
 
 @wp.struct
@@ -73,6 +73,46 @@ def grid_row_range(grid: Grid, c: wp.vec3i, dy: int, dz: int):
     x0 = wp.max(c[0] - 1, 0)
     x1 = wp.min(c[0] + 1, grid.dims[0] - 1)
     return wp.vec2i(grid.cell_start[row + x0], grid.cell_end[row + x1])
+
+
+@wp.struct
+class GridQuery:
+    """State of a walk over the particles of the 27 cells around a point (:func:`grid_query`)."""
+    cell: wp.vec3i  # the point's cell
+    row: int  # rows begun, 0..9; row r is (dz, dy) = (r // 3 - 1, r % 3 - 1)
+    slot: int  # next sorted slot of the current row
+    end: int  # one past the current row's last slot
+    index: int  # particle of the slot visited last, -1 once the walk is over
+
+
+@wp.func
+def grid_query(grid: Grid, x: wp.vec3):
+    """A walk over every particle in the 27 cells around ``x`` (a superset of those within one cell
+    size of ``x``); advance it with :func:`grid_query_next`."""
+    q = GridQuery()
+    q.cell = grid_cell(grid, x)
+    q.row = 0
+    q.slot = 0
+    q.end = 0
+    q.index = -1
+    return q
+
+
+@wp.func
+def grid_query_next(grid: Grid, q: GridQuery):
+    """The walk ``q`` advanced by one particle: its ``index`` is the next candidate, or -1 at the end."""
+    r = q
+    while r.slot >= r.end and r.row < 9:
+        rng = grid_row_range(grid, r.cell, r.row % 3 - 1, r.row // 3 - 1)
+        r.slot = rng[0]
+        r.end = rng[1]
+        r.row += 1
+    if r.slot < r.end:
+        r.index = grid.sorted_ids[r.slot]
+        r.slot += 1
+    else:
+        r.index = -1
+    return r
 
 
 @wp.kernel
@@ -124,33 +164,12 @@ def count_neighbors(
     xi = x[i]
     r2 = radius * radius
     n = int(0)
-    c = grid_cell(grid, xi)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            rng = grid_row_range(grid, c, dy, dz)
-            for k in range(rng[0], rng[1]):
-                j = grid.sorted_ids[k]
-                if j != i:
-                    d = x[j] - xi
-                    if wp.dot(d, d) <= r2:
-                        n += 1
-    counts[i] = n
-
-
-@wp.kernel
-def hashgrid_count_neighbors(
-    grid: wp.uint64,
-    x: wp.array(dtype=wp.vec3),
-    radius: float,
-    counts: wp.array(dtype=wp.int32),
-):
-    """The same count through ``wp.HashGrid`` (used by the benchmark that chose the sorted grid)."""
-    tid = wp.tid()
-    i = wp.hash_grid_point_id(grid, tid)
-    xi = x[i]
-    r2 = radius * radius
-    n = int(0)
-    for j in wp.hash_grid_query(grid, xi, radius):
+    q = grid_query(grid, xi)
+    while True:
+        q = grid_query_next(grid, q)
+        j = q.index
+        if j < 0:
+            break
         if j != i:
             d = x[j] - xi
             if wp.dot(d, d) <= r2:
@@ -180,9 +199,9 @@ def build_neighbor_list(
     overflow: wp.array(dtype=wp.int32),
 ):
     """Every particle j with |x_i - x_j| < ``radius`` (strict, itself included) for each particle
-    i < ``n_rows``, in the order of a 27-cell walk (dz, dy, dx, slot): a sweep over the list visits the
-    pairs in the order its grid walk did before the list, so its sums are the same bitwise. Overflow: the count is capped
-    at the capacity and ``overflow`` = [1, largest count] (read by the solver's check)."""
+    i < ``n_rows``, in the order of the grid walk: a sweep over the list visits the pairs in the order a
+    grid walk would, so its sums are the same bitwise. Overflow: the count is capped at the capacity and
+    ``overflow`` = [1, largest count] (read by the solver's check)."""
     slot = wp.tid()
     i = grid.sorted_ids[slot]
     if i >= n_rows:
@@ -192,19 +211,17 @@ def build_neighbor_list(
     xi = x[i]
     r2max = radius * radius
     n = int(0)
-    c = grid_cell(grid, xi)
-    # 9 rows of three x-adjacent cells, each one contiguous range of slots: the same visiting order as
-    # the 27-cell walk of the sweeps (dz, dy, dx, slot), with a third of the cell look-ups
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            rng = grid_row_range(grid, c, dy, dz)
-            for k in range(rng[0], rng[1]):
-                j = grid.sorted_ids[k]
-                d = xi - x[j]
-                if wp.dot(d, d) < r2max:
-                    if n < cap:
-                        nl.nbr[n, row] = j
-                    n += 1
+    q = grid_query(grid, xi)
+    while True:
+        q = grid_query_next(grid, q)
+        j = q.index
+        if j < 0:
+            break
+        d = xi - x[j]
+        if wp.dot(d, d) < r2max:
+            if n < cap:
+                nl.nbr[n, row] = j
+            n += 1
     if n > cap:
         wp.atomic_max(overflow, 0, 1)
         wp.atomic_max(overflow, 1, n)

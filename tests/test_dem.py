@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from warp_sphdem.scene.config import from_dict
-from warp_sphdem.solvers.dem import ContactOverflow
+from warp_sphdem.solvers.dem import ContactOverflow, DemSolver
 from warp_sphdem.scene.schema import Scene
 from warp_sphdem.simulation import Simulation
 
@@ -39,8 +39,8 @@ def make(points, velocities=None, *, gravity=(0.0, 0.0, -9.81), walls=("z-",), s
         p.v.assign(np.asarray(velocities, dtype=np.float32).reshape(-1, 3))
     if omega is not None:
         sim.solvers["soil"].omega.assign(np.asarray(omega, dtype=np.float32).reshape(-1, 3))
-    if block:
-        sim.solvers["soil"].rotation = False
+    if block:  # a sliding block: the same scene's solver with its spins frozen
+        sim.solvers["soil"] = DemSolver(sim.model, sim.state, sim.control, rotation=False)
     return sim
 
 

@@ -288,12 +288,11 @@ def test_sinking_reach_tells_a_spreading_crater_from_a_localised_one():
 
 
 
-def test_table_only_contact_kernel_where_the_table_covers_the_scene(monkeypatch):
+def test_table_only_contact_kernel_where_the_table_covers_the_scene():
     """The DEM step compiles the contact kernel without the per-call toroid solve exactly where every
     bridge of the scene lies inside the bridge table (Table 1's wet sand), not for theta > 0.2 rad (no
     table) nor for a water content below the table's smallest volume; there it moves the grains bitwise
     as the kernel with the solve does."""
-    from warp_sphdem.solvers import dem as dem_mod
     from warp_sphdem.kernels.solvers.dem import contact as dc
 
     table = dc.contact_forces_kernel(table_only=True)
@@ -305,8 +304,9 @@ def test_table_only_contact_kernel_where_the_table_covers_the_scene(monkeypatch)
     pts = (np.asarray(pts) + rng.normal(0.0, 0.02 * D, (len(pts), 3))).tolist()
 
     def run(table_only, soil=None):
-        monkeypatch.setattr(dem_mod, "CONTACT_TABLE_ONLY", table_only)
         sim = make([points(pts)], soil=soil, gravity=(0.0, 0.0, -9.81), walls=["z-"])
+        if table_only is not None:  # the other kernel swapped into this solver
+            sim.solvers["soil"].contact_kernel = dc.contact_forces_kernel(table_only=table_only)
         for _ in range(40):
             sim.step()
         return sim.solvers["soil"].contact_kernel, sim.soil.x.numpy().copy()
@@ -320,30 +320,21 @@ def test_table_only_contact_kernel_where_the_table_covers_the_scene(monkeypatch)
     assert run(None, {"water_content": 0.08, "diameter_spread": 0.3})[0] is table
 
 
-def test_early_gather_contact_kernel_moves_grains_bitwise_as_the_default():
-    """The benchmark variant ``contact_forces_kernel(early_gather=True)`` only loads the partner's bridge count
-    and saturation earlier: on a wet cluster with a saturated half (so the partner's saturation enters the
-    force) it moves the grains bitwise as the default kernel does."""
-    from warp_sphdem.kernels.solvers.dem import contact as dc
-
+def test_partner_saturation_enters_the_bridge_force():
+    """On a wet cluster whose one half is saturated (``saturated_cohesion_factor`` 0.3), the grains move
+    otherwise than with that half unsaturated: each pair's bridge force takes the mean of both particles'
+    saturation scales."""
     rng = np.random.default_rng(5)
     pts = np.asarray([[(i - 1.5) * 0.99 * D, (j - 0.5) * 0.99 * D, R + k * 0.99 * D] for i in range(4)
                       for j in range(2) for k in range(3)])
     pts = pts + rng.normal(0.0, 0.02 * D, pts.shape)
     low, high = pts[pts[:, 0] < 0.0], pts[pts[:, 0] >= 0.0]
 
-    def run(early, sat_high=1.0):
+    def run(sat_high):
         sim = make([points(low, saturation=0.0), points(high, saturation=sat_high)],
                    soil={"saturated_cohesion_factor": 0.3}, gravity=(0.0, 0.0, -9.81), walls=["z-"])
-        dem = sim.solvers["soil"]
-        if early:
-            default = dem.contact_kernel
-            dem.contact_kernel = dc.contact_kernel_variant(default, early_gather=True)
-            assert dem.contact_kernel is not default
         for _ in range(40):
             sim.step()
         return sim.soil.x.numpy().copy()
 
-    x_default, x_early = run(False), run(True)
-    assert np.array_equal(x_default, x_early)
-    assert not np.array_equal(x_default, run(False, sat_high=0.0))  # the saturation did enter the force
+    assert not np.array_equal(run(1.0), run(0.0))  # the saturation did enter the force

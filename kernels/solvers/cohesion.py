@@ -1,9 +1,10 @@
-"""Liquid-bridge cohesion (paper section 3.6, eq. 29): device functions called by the DEM contact kernel.
+"""Liquid-bridge cohesion (paper section 3.6, eq. 29): the toroidal bridge model, device functions called
+by the DEM contact kernel and by the table build (:mod:`~warp_sphdem.kernels.solvers.cohesion_table`).
 
-Model: the toroidal (circular-meridian) liquid bridge of Lian, Thornton & Adams (1993, J. Colloid Interface
-Sci. 161, 138-147) in the form for unequal spheres adopted by the paper from X. Sun & M. Sakai (2018,
-Chem. Eng. Sci. 182, 28-43). Geometry (sphere 1 centre at the origin, sphere 2 at D = R1 + R2 + s on the
-axis, one contact angle theta on both spheres, half-filling angles beta1, beta2):
+Model: the toroidal (circular-meridian) bridge of Lian, Thornton & Adams (1993, J. Colloid Interface Sci.
+161, 138-147) for unequal spheres, as the paper adopts it from X. Sun & M. Sakai (2018, Chem. Eng. Sci.
+182, 28-43). Sphere 1 at the origin, sphere 2 at D = R1 + R2 + s on the axis, one contact angle theta,
+half-filling angles b1, b2 (the (T*) labels are this module's, not the papers' equation numbers):
 
   (T1) contact lines      P1 = R1 (cos b1, sin b1),  P2 = (D - R2 cos b2, R2 sin b2)
   (T2) meridian           circle of signed radius r (curvature k = 1/r) meeting both spheres at theta:
@@ -11,35 +12,16 @@ axis, one contact angle theta on both spheres, half-filling angles beta1, beta2)
                           R1 sin b1 + r sin(b1+theta) = R2 sin b2 + r sin(b2+theta)                   (radial)
   (T3) neck radius        rho_in = R1 sin b1 - r [1 - sin(b1+theta)]
   (T4) Laplace pressure   dp = gamma (1/r - 1/rho_in) = p_gas - p_liquid (suction > 0 attracts)
-  (T5) gorge force        F = dp pi rho_in^2 + 2 pi gamma rho_in  (paper eq. 29 without kappa; Lian eq. for
-                          the force at the neck)
+  (T5) gorge force        F = dp pi rho_in^2 + 2 pi gamma rho_in  (paper eq. 29 without kappa)
   (T6) volume             V = pi int y^2 dx over the meridian minus the two spherical caps
-                          pi R^3 (1 - cos b)^2 (2 + cos b) / 3
 
-For R1 = R2 these reduce to Lian et al.'s r = [s/2 + R(1 - cos b)] / cos(b + theta). (The equation numbers
-of the two papers are not reproduced here; the (T*) labels are this module's.)
-
-Solution on the device (no open-ended iteration):
-- Given b1, the radial condition fixes b2 in closed form: the chord P1P2 makes equal angles with both sphere
-  normals, so P2 is the anti-homologous point of P1 with respect to the external centre of similitude of
-  the two spheres (HP1 . HP2 = (R2/R1) (|HO1|^2 - R1^2)), written in 1/h so that R1 = R2 is not singular.
-  Then k = [cos(b1+theta) + cos(b2+theta)] / L with L the axial length of the bridge (T2).
-- The meridian is parametrised by its tangent angle phi in [phi1, phi2], phi1 = b1 + theta - pi/2,
-  phi2 = pi/2 - b2 - theta, through chord formulas that stay finite as k -> 0 (straight meridian), and
-  V (T6) is integrated by 6-point Gauss-Legendre in phi (exact to ~1e-6 relative over the range).
-- V(b1) = V is solved in ln b1 by a fixed count of secant steps (6 volume evaluations) from the
-  small-bridge asymptote V ~ pi s a^2 + pi a^4 / (2 R*), R* = 2 R1 R2 / (R1 + R2), a = R1 sin b1.
-  Measured cost and error: tools/cohesion_accuracy.py -> docs/cohesion_accuracy.json.
-- The force is taken where the meridian has its extremum (the neck, T3-T5). For unequal spheres that
-  extremum can fall outside the bridge; then the nearest contact line is used with the same law written for
-  an inclined section: F = 2 pi gamma y cos(phi) + pi y^2 dp, dp = gamma (k - cos(phi) / y), which equals
-  (T5) at the neck (phi = 0).
-
-Conventions: SI units, angles in radians, float32. ``gap`` < 0 (overlap) is treated as s = 0 (the bridge of
-touching spheres); the overlap lens is ignored. Bridges larger than the pendular range of the toroid are
-held at the half-filling angle ``BETA_MAX`` on the smaller sphere (the force saturates). The model only
-attracts: where the toroid predicts a net push (a convex bridge, theta near pi/2 and a large volume) the
-force is 0.
+For R1 = R2 these reduce to Lian et al.'s r = [s/2 + R(1 - cos b)] / cos(b + theta). Solved without
+open-ended iteration: the radial condition gives b2 from b1 in closed form (:func:`_partner_angle`), V (T6)
+is a 6-point Gauss-Legendre sum (:func:`toroidal_bridge`), and V(b1) = V takes a fixed count of secant
+steps in ln b1 (:func:`filling_angle_solve`). Conventions: SI units, radians, float32; a gap < 0 (overlap)
+counts as s = 0 (the bridge of touching spheres); bridges past the pendular range are held at the
+half-filling angle ``BETA_MAX`` on the smaller sphere (the force saturates); the model only attracts (a
+predicted push, from a convex bridge, is 0). Accuracy: tools/cohesion_accuracy.py.
 """
 
 import warp as wp
@@ -91,7 +73,10 @@ def _sin_ratio(t: float, h: float):
 @wp.func
 def _partner_angle(cb1: float, sb1: float, rr: float, s: float):
     """(sin b2, cos b2) of the contact line on sphere 2 (radius rr, sphere 1 of radius 1, gap s) from the
-    anti-homologous construction (radial condition of T2, independent of theta)."""
+    anti-homologous construction (radial condition of T2, independent of theta): the chord P1P2 makes equal
+    angles with both sphere normals, so P2 is the anti-homologous point of P1 with respect to the external
+    centre of similitude H of the spheres (HP1 . HP2 = (R2/R1) (|HO1|^2 - R1^2)), written in 1/h so that
+    R1 = R2 is not singular."""
     d = 1.0 + rr + s
     x1 = cb1
     g = (1.0 - rr) / d  # 1/h, h = position of the external centre of similitude
@@ -137,7 +122,14 @@ def _gauss_pair(t: float, w: float, y1: float, chord: float, sp1: float, cp1: fl
 def toroidal_bridge(beta1: float, rr: float, s: float, theta: float):
     """Toroidal bridge for half-filling angle ``beta1`` on sphere 1 (radius 1), sphere 2 of radius ``rr``,
     gap ``s`` >= 0 (in units of R1), contact angle ``theta``: returns (V / R1^3, F / (gamma R1), section
-    radius / R1) from (T1)-(T6); the force is 0 where the neck pinches (section radius <= 0)."""
+    radius / R1) from (T1)-(T6); the force is 0 where the neck pinches (section radius <= 0).
+
+    The meridian is parametrised by its tangent angle phi in [phi1, phi2], phi1 = b1 + theta - pi/2,
+    phi2 = pi/2 - b2 - theta, through chord formulas that stay finite as k -> 0 (straight meridian); V is
+    6-point Gauss-Legendre in phi. The force is taken where the meridian has its extremum (the neck,
+    T3-T5); for unequal spheres that can fall outside the bridge, and then the nearest contact line is
+    used with the same law for an inclined section: F = 2 pi gamma y cos(phi) + pi y^2 dp,
+    dp = gamma (k - cos(phi) / y), which equals (T5) at the neck (phi = 0)."""
     sb1 = wp.sin(beta1)
     cb1 = wp.cos(beta1)
     p2 = _partner_angle(cb1, sb1, rr, s)
@@ -236,9 +228,10 @@ def liquid_bridge_force(r1: float, r2: float, gap: float, volume: float, contact
     """Attractive bridge force magnitude in N (kappa not applied; the caller multiplies by kappa, paper
     eq. 29) between spheres of radii ``r1``, ``r2`` (m) at surface separation ``gap`` (m, <= 0 when they
     overlap: treated as 0), bridge liquid volume ``volume`` (m^3), contact angle (rad), surface tension
-    (N/m). Toroidal model (T1)-(T6) solved per call (:func:`filling_angle_solve`, ~1 us on a CPU core);
-    0 past the rupture distance (Lian et al. 1993) or for no liquid. The DEM step uses the tabulated
-    :func:`bridge_force_tabulated`, which falls back to this outside its table."""
+    (N/m). Toroidal model (T1)-(T6) solved per call (:func:`filling_angle_solve`); 0 past the rupture
+    distance (Lian et al. 1993) or for no liquid. The DEM step uses the tabulated
+    :func:`~warp_sphdem.kernels.solvers.cohesion_table.bridge_force_tabulated`, which falls back to this
+    outside its table."""
     if volume <= 0.0 or r1 <= 0.0 or r2 <= 0.0 or surface_tension <= 0.0:
         return 0.0
     if not within_rupture(gap, volume, contact_angle):
@@ -251,199 +244,6 @@ def liquid_bridge_force(r1: float, r2: float, gap: float, volume: float, contact
     theta = wp.clamp(contact_angle, 0.0, 0.5 * wp.pi)
     res = filling_angle_solve(v, rr, s, theta, BETA_MAX, SECANT_STEPS)
     return wp.max(res[1], 0.0) * surface_tension * ra
-
-
-# ---- tabulated force (the DEM step's path) -------------------------------------------------------------
-# A bridge's force in units of gamma R1 depends on (s/R1, V/R1^3, R2/R1, theta) only (T1-T6 are
-# scale-free), and theta is one number per scene: so the toroid is solved once per scene on a fixed grid
-# and the step interpolates. Grid (the same for every scene, so that the host ``bridge_force`` and the
-# solver agree bitwise for one theta):
-#   xi in [0, 1] (:func:`table_coordinate`) from contact to the rupture distance s_c = (1 + theta/2) v^(1/3):
-#       the gap range ends exactly at rupture, and the steep drop of small bridges near contact (width
-#       ~ sqrt(V/R), Rabinovich et al. 2005, Langmuir 21, 10992) is resolved;
-#   y = ln v in [TABLE_LNV0, TABLE_LNV0 + (TABLE_NY - 1) TABLE_DLNV];
-#   r = R2/R1 in planes 1 + k TABLE_DR (as many as the scene's size spread needs).
-# Trilinear interpolation. The node values are the unclamped toroid (b1 up to BETA_EXT, a smooth
-# continuation past the pendular cap), so that cells crossing the cap at BETA_MAX interpolate a smooth
-# function; the capped branch (V >= V(BETA_MAX, s): the force of b1 = BETA_MAX, as the per-call solve
-# returns) comes from its own smooth tables over (s/R1, r): ln V(BETA_MAX, s) and F(BETA_MAX, s). Error:
-# tools/cohesion_accuracy.py -> docs/cohesion_accuracy.json. Outside the table (v or r beyond it) the
-# per-call solve runs.
-TABLE_NX = wp.constant(65)
-TABLE_NY = wp.constant(150)
-TABLE_LNV0 = wp.constant(-8.111728083308073)  # ln 3e-4
-TABLE_DLNV = wp.constant(0.075)  # ln v step: up to v = 2.1e1
-TABLE_DR = wp.constant(0.1)
-TABLE_THETA_MAX = 0.2  # rad: larger contact angles take the per-call solve (kinks of the neck clamp)
-TABLE_NS = wp.constant(129)  # nodes of the capped-branch tables in s / R1 over [0, s_c(v_max)]
-TABLE_SECANT_STEPS = 10
-BETA_EXT = wp.constant(1.4)  # rad, cap of the continuation at the table nodes
-
-
-@wp.struct
-class BridgeTable:
-    """Per-scene table of the toroidal bridge force (see the comment above ``TABLE_NX``)."""
-    force: wp.array(dtype=float)  # F / (gamma R1) at (k * TABLE_NY + iy) * TABLE_NX + ix
-    sat_lnv: wp.array(dtype=float)  # ln [V(BETA_MAX, s) / R1^3] at k * TABLE_NS + js
-    sat_force: wp.array(dtype=float)  # F(BETA_MAX, s) / (gamma R1) at k * TABLE_NS + js
-    theta: float  # rad, contact angle the table was built for (clamped to [0, pi/2])
-    planes: int  # radius-ratio planes, >= 2 (0: no table, every call solves)
-    ds: float  # s / R1 step of the capped-branch tables
-
-
-@wp.func
-def table_s_max(theta: float):
-    """Largest s / R1 of the tables: the rupture distance of the largest tabulated volume."""
-    return (1.0 + 0.5 * theta) * wp.exp((TABLE_LNV0 + float(TABLE_NY - 1) * TABLE_DLNV) / 3.0)
-
-
-@wp.func
-def table_coordinate(s: float, v: float, theta: float):
-    """Gap coordinate xi in [0, 1] of the table (s = 0 .. s_c in units R1): the mean of s / s_c and
-    q(s) / q(s_c), q = z / (1 + z), z = s / sqrt(v). The second resolves the drop near contact, whose width
-    scales as sqrt(V / R) (Rabinovich et al. 2005), the first the steep end of thin bridges near rupture."""
-    rv = wp.sqrt(v)
-    sc = (1.0 + 0.5 * theta) * wp.cbrt(v)
-    zc = sc / rv
-    z = s / rv
-    return wp.clamp(0.5 * (s / sc + z * (1.0 + zc) / ((1.0 + z) * zc)), 0.0, 1.0)
-
-
-@wp.func
-def table_gap(xi: float, v: float, theta: float):
-    """Inverse of :func:`table_coordinate` by bisection (table build only): s / R1 at coordinate ``xi``."""
-    sc = (1.0 + 0.5 * theta) * wp.cbrt(v)
-    lo = float(0.0)
-    hi = sc
-    for _i in range(40):
-        mid = 0.5 * (lo + hi)
-        if table_coordinate(mid, v, theta) < xi:
-            lo = mid
-        else:
-            hi = mid
-    if xi >= 1.0:
-        return sc
-    if xi <= 0.0:
-        return 0.0
-    return 0.5 * (lo + hi)
-
-
-@wp.kernel
-def build_bridge_table(bt: BridgeTable):
-    """One thread per force node (k, iy, ix): the unclamped toroid at the node (float32, more secant
-    steps than the per-call solve)."""
-    n = wp.tid()
-    ix = n % TABLE_NX
-    iy = (n // TABLE_NX) % TABLE_NY
-    k = n // (TABLE_NX * TABLE_NY)
-    rr = 1.0 + float(k) * TABLE_DR
-    v = wp.exp(TABLE_LNV0 + float(iy) * TABLE_DLNV)
-    s = table_gap(float(ix) / float(TABLE_NX - 1), v, bt.theta)
-    res = filling_angle_solve(v, rr, s, bt.theta, BETA_EXT, TABLE_SECANT_STEPS)
-    bt.force[n] = res[1]
-
-
-@wp.kernel
-def build_bridge_table_cap(bt: BridgeTable):
-    """One thread per capped-branch node (k, js): the toroid of b1 = BETA_MAX at s = js ds."""
-    n = wp.tid()
-    js = n % TABLE_NS
-    k = n // TABLE_NS
-    rr = 1.0 + float(k) * TABLE_DR
-    res = toroidal_bridge(BETA_MAX, rr, float(js) * bt.ds, bt.theta)
-    bt.sat_lnv[n] = wp.log(wp.max(res[0], 1.0e-30))
-    bt.sat_force[n] = res[1]
-
-
-@wp.func
-def _cap_lerp(a: wp.array(dtype=float), k: int, wr: float, fs: float):
-    # bilinear in (plane k + wr, s node fs) of a capped-branch table
-    js = wp.min(int(fs), TABLE_NS - 2)
-    ws = fs - float(js)
-    b0 = k * TABLE_NS + js
-    b1 = b0 + TABLE_NS
-    lo = a[b0] + ws * (a[b0 + 1] - a[b0])
-    if wr > 0.0:
-        hi = a[b1] + ws * (a[b1 + 1] - a[b1])
-        lo = lo + wr * (hi - lo)
-    return lo
-
-
-@wp.func
-def _table_force(bt: BridgeTable, ra: float, rr: float, gap: float, v: float, lnv: float):
-    """F / (gamma R1) by trilinear interpolation at (gap, v = V / R1^3, rr = R2 / R1), inputs held to the
-    table's range."""
-    fy = wp.clamp((lnv - TABLE_LNV0) / TABLE_DLNV, 0.0, float(TABLE_NY - 1))
-    fr = wp.clamp((rr - 1.0) / TABLE_DR, 0.0, float(bt.planes - 1))
-    k = wp.min(int(fr), bt.planes - 2)
-    wr = fr - float(k)
-    s = wp.max(gap, 0.0) / ra
-    fs = wp.min(s / bt.ds, float(TABLE_NS - 1))
-    f = float(0.0)
-    if lnv >= _cap_lerp(bt.sat_lnv, k, wr, fs):
-        # past the pendular cap: the force of b1 = BETA_MAX at this gap
-        f = _cap_lerp(bt.sat_force, k, wr, fs)
-    else:
-        fx = table_coordinate(s, v, bt.theta) * float(TABLE_NX - 1)
-        ix = wp.min(int(fx), TABLE_NX - 2)
-        iy = wp.min(int(fy), TABLE_NY - 2)
-        wx = fx - float(ix)
-        wy = fy - float(iy)
-        b = (k * TABLE_NY + iy) * TABLE_NX + ix
-        c00 = bt.force[b] + wx * (bt.force[b + 1] - bt.force[b])
-        c01 = bt.force[b + TABLE_NX] + wx * (bt.force[b + TABLE_NX + 1] - bt.force[b + TABLE_NX])
-        f = c00 + wy * (c01 - c00)
-        if wr > 0.0:  # equal spheres (r = 1 exactly) read one plane
-            b2 = b + TABLE_NX * TABLE_NY
-            c10 = bt.force[b2] + wx * (bt.force[b2 + 1] - bt.force[b2])
-            c11 = bt.force[b2 + TABLE_NX] + wx * (bt.force[b2 + TABLE_NX + 1] - bt.force[b2 + TABLE_NX])
-            f = f + wr * (c10 + wy * (c11 - c10) - f)
-    return wp.max(f, 0.0)
-
-
-@wp.func
-def in_table(bt: BridgeTable, rr: float, lnv: float):
-    """Whether a bridge of ln(V / R1^3) = ``lnv`` between radii of ratio ``rr`` lies inside the table."""
-    fy = (lnv - TABLE_LNV0) / TABLE_DLNV
-    fr = (rr - 1.0) / TABLE_DR
-    return bt.planes >= 2 and fy >= 0.0 and fy <= float(TABLE_NY - 1) and fr <= float(bt.planes - 1)
-
-
-@wp.func
-def bridge_force_tabulated(bt: BridgeTable, r1: float, r2: float, gap: float, volume: float,
-                           surface_tension: float):
-    """The force of :func:`liquid_bridge_force` (N, kappa not applied) at the table's contact angle
-    ``bt.theta``, by trilinear interpolation of the per-scene table (see the comment above
-    ``TABLE_NX``); the same rupture rule (0 past s_c, exact), the same clamp to attraction. Falls back to
-    the per-call solve where the pair lies outside the table."""
-    if volume <= 0.0 or r1 <= 0.0 or r2 <= 0.0 or surface_tension <= 0.0:
-        return 0.0
-    if not within_rupture(gap, volume, bt.theta):
-        return 0.0
-    ra = wp.min(r1, r2)
-    rr = wp.max(r1, r2) / ra
-    v = volume / (ra * ra * ra)
-    lnv = wp.log(v)
-    if not in_table(bt, rr, lnv):
-        return liquid_bridge_force(r1, r2, gap, volume, bt.theta, surface_tension)
-    return _table_force(bt, ra, rr, gap, v, lnv) * surface_tension * ra
-
-
-@wp.func
-def bridge_force_table_only(bt: BridgeTable, r1: float, r2: float, gap: float, volume: float,
-                            surface_tension: float):
-    """:func:`bridge_force_tabulated` without the per-call solve: for scenes whose every bridge lies inside
-    the table (the host checks the scene's range of V / R1^3 and R2 / R1: ``warp_sphdem.solvers.dem``), so that the
-    DEM contact kernel does not carry the solve's code and registers. Inputs outside are held to the
-    table's edge."""
-    if volume <= 0.0 or r1 <= 0.0 or r2 <= 0.0 or surface_tension <= 0.0:
-        return 0.0
-    if not within_rupture(gap, volume, bt.theta):
-        return 0.0
-    ra = wp.min(r1, r2)
-    rr = wp.max(r1, r2) / ra
-    v = volume / (ra * ra * ra)
-    return _table_force(bt, ra, rr, gap, v, wp.log(v)) * surface_tension * ra
 
 
 @wp.func

@@ -1,4 +1,5 @@
-"""Host access to the liquid-bridge model of ``kernels/cohesion.py`` (paper section 3.6, eq. 29).
+"""Host access to the liquid-bridge model of ``kernels/solvers/cohesion.py`` and its per-scene table
+(``kernels/solvers/cohesion_table.py``; paper section 3.6, eq. 29).
 
 :func:`bridge_force` and :func:`rupture_distance` launch a kernel that calls the same ``@wp.func`` the DEM
 contact kernel uses (``bridge_force_tabulated`` on the same per-contact-angle table that
@@ -14,6 +15,7 @@ import numpy as np
 import warp as wp
 
 from warp_sphdem.kernels.solvers import cohesion as _k
+from warp_sphdem.kernels.solvers import cohesion_table as _t
 
 __all__ = ["bridge_force", "bridge_force_solved", "bridge_table", "rupture_distance", "bridge_volume"]
 
@@ -24,14 +26,14 @@ _TABLE_CACHE = 16
 
 def _planes(radius_ratio_max: float) -> int:
     # one plane past the largest ratio, so that interior cells never depend on the plane count
-    return max(2, int(math.ceil((max(radius_ratio_max, 1.0) - 1.0) / float(_k.TABLE_DR) - 1e-6)) + 2)
+    return max(2, int(math.ceil((max(radius_ratio_max, 1.0) - 1.0) / float(_t.TABLE_DR) - 1e-6)) + 2)
 
 
 def bridge_table(contact_angle: float, radius_ratio_max: float = 1.0, *, device=None):
-    """The per-scene force table of ``kernels.cohesion.bridge_force_tabulated`` for one contact angle
+    """The per-scene force table of ``kernels.solvers.cohesion_table.bridge_force_tabulated`` for one contact angle
     (rad) and radius ratios up to ``radius_ratio_max`` (R_large / R_small), built on ``device`` by the
     toroid solve at every node (cached: a table for a given angle and ratio range is built once). Angles
-    above ``kernels.cohesion.TABLE_THETA_MAX`` get an empty table (every call solves)."""
+    above ``kernels.solvers.cohesion_table.TABLE_THETA_MAX`` get an empty table (every call solves)."""
     device = wp.get_device(device)
     theta = float(np.float32(min(max(float(contact_angle), 0.0), 0.5 * math.pi)))
     planes = _planes(radius_ratio_max)
@@ -39,23 +41,23 @@ def bridge_table(contact_angle: float, radius_ratio_max: float = 1.0, *, device=
     bt = _TABLES.get(key)
     if bt is not None and (bt.planes >= planes or bt.planes == 0):
         return bt
-    if theta > _k.TABLE_THETA_MAX:
+    if theta > _t.TABLE_THETA_MAX:
         bt = empty_bridge_table(device)  # past the table's validated range: every call solves
         bt.theta = theta
         _TABLES[key] = bt
         return bt
-    bt = _k.BridgeTable()
+    bt = _t.BridgeTable()
     bt.theta = theta
     bt.planes = planes
-    s_max = (1.0 + 0.5 * theta) * math.exp((float(_k.TABLE_LNV0) + (int(_k.TABLE_NY) - 1) * float(_k.TABLE_DLNV)) / 3.0)
-    bt.ds = float(np.float32(s_max / (int(_k.TABLE_NS) - 1)))
-    nf = planes * int(_k.TABLE_NY) * int(_k.TABLE_NX)
-    ns = planes * int(_k.TABLE_NS)
+    s_max = (1.0 + 0.5 * theta) * math.exp((float(_t.TABLE_LNV0) + (int(_t.TABLE_NY) - 1) * float(_t.TABLE_DLNV)) / 3.0)
+    bt.ds = float(np.float32(s_max / (int(_t.TABLE_NS) - 1)))
+    nf = planes * int(_t.TABLE_NY) * int(_t.TABLE_NX)
+    ns = planes * int(_t.TABLE_NS)
     bt.force = wp.zeros(nf, dtype=float, device=device)
     bt.sat_lnv = wp.zeros(ns, dtype=float, device=device)
     bt.sat_force = wp.zeros(ns, dtype=float, device=device)
-    wp.launch(_k.build_bridge_table, dim=nf, inputs=[bt], device=device)
-    wp.launch(_k.build_bridge_table_cap, dim=ns, inputs=[bt], device=device)
+    wp.launch(_t.build_bridge_table, dim=nf, inputs=[bt], device=device)
+    wp.launch(_t.build_bridge_table_cap, dim=ns, inputs=[bt], device=device)
     if len(_TABLES) >= _TABLE_CACHE:
         _TABLES.pop(next(iter(_TABLES)))
     _TABLES[key] = bt
@@ -64,25 +66,25 @@ def bridge_table(contact_angle: float, radius_ratio_max: float = 1.0, *, device=
 
 def table_covers(bt, water_content: float, density_ratio: float, radius_ratio_max: float, max_bridges: int) -> bool:
     """Whether every bridge a scene can form lies inside table ``bt``, so that the DEM step may use the
-    table alone (``kernels.cohesion.bridge_force_table_only``): its contact angle tabulated, radius ratios
+    table alone (``kernels.solvers.cohesion_table.bridge_force_table_only``): its contact angle tabulated, radius ratios
     up to ``radius_ratio_max`` in its planes, and V / R1^3 of the sharing rule of
-    ``kernels.cohesion.bridge_volume_from_water`` inside its range for 1 to ``max_bridges`` bridges a
+    ``kernels.solvers.cohesion.bridge_volume_from_water`` inside its range for 1 to ``max_bridges`` bridges a
     particle (the neighbour-list capacity) and radius ratios 1 to ``radius_ratio_max``:
     v = w (rho_s / rho_w) (2 pi / 3) (1 / n_a + rr^3 / n_b)."""
-    if bt.planes < 2 or radius_ratio_max > 1.0 + float(_k.TABLE_DR) * (bt.planes - 1):
+    if bt.planes < 2 or radius_ratio_max > 1.0 + float(_t.TABLE_DR) * (bt.planes - 1):
         return False
     c = max(float(water_content), 0.0) * float(density_ratio) * (2.0 / 3.0) * math.pi
     v_min = c * 2.0 / max(int(max_bridges), 1)
     v_max = c * (1.0 + float(radius_ratio_max) ** 3)
-    lo = math.exp(float(_k.TABLE_LNV0))
-    hi = math.exp(float(_k.TABLE_LNV0) + (int(_k.TABLE_NY) - 1) * float(_k.TABLE_DLNV))
+    lo = math.exp(float(_t.TABLE_LNV0))
+    hi = math.exp(float(_t.TABLE_LNV0) + (int(_t.TABLE_NY) - 1) * float(_t.TABLE_DLNV))
     # a margin of 1e-3 in ln v for the float32 volume the kernel forms
     return v_min >= lo * 1.001 and v_max <= hi / 1.001
 
 
 def empty_bridge_table(device=None):
     """A table with no nodes (``planes`` 0): every call solves; for dry scenes (never read)."""
-    bt = _k.BridgeTable()
+    bt = _t.BridgeTable()
     bt.theta = 0.0
     bt.planes = 0
     bt.ds = 1.0
@@ -92,11 +94,11 @@ def empty_bridge_table(device=None):
 
 
 @wp.kernel
-def _bridge_force_kernel(bt: _k.BridgeTable, idx: wp.array(dtype=wp.int32), r1: wp.array(dtype=float),
+def _bridge_force_kernel(bt: _t.BridgeTable, idx: wp.array(dtype=wp.int32), r1: wp.array(dtype=float),
                          r2: wp.array(dtype=float), gap: wp.array(dtype=float), volume: wp.array(dtype=float),
                          gamma: wp.array(dtype=float), out: wp.array(dtype=float)):
     i = idx[wp.tid()]
-    out[i] = _k.bridge_force_tabulated(bt, r1[i], r2[i], gap[i], volume[i], gamma[i])
+    out[i] = _t.bridge_force_tabulated(bt, r1[i], r2[i], gap[i], volume[i], gamma[i])
 
 
 @wp.kernel
@@ -148,7 +150,7 @@ def bridge_force(radius_a, radius_b, gap, volume, contact_angle, surface_tension
     (``bridge_force_tabulated``, on the table of :func:`bridge_table` for each distinct contact angle, radius
     ratios up to 3; angles outside [0, pi/2] take the per-call solve; interior table cells do not depend on
     the ratio range, so the numbers equal the solver's), on ``device`` (default: Warp's
-    current default device). A new contact angle costs one table build (~0.3 s on a CPU core)."""
+    current default device). A new contact angle costs one table build."""
     arrays = np.broadcast_arrays(*[np.asarray(a) for a in (radius_a, radius_b, gap, volume, contact_angle,
                                                                surface_tension)])
     shape = arrays[0].shape
@@ -177,7 +179,7 @@ def bridge_force(radius_a, radius_b, gap, volume, contact_angle, surface_tension
 
 
 def bridge_force_solved(radius_a, radius_b, gap, volume, contact_angle, surface_tension, *, device=None):
-    """:func:`bridge_force` without kappa by the per-call toroid solve (``kernels.cohesion.liquid_bridge_force``),
+    """:func:`bridge_force` without kappa by the per-call toroid solve (``kernels.solvers.cohesion.liquid_bridge_force``),
     the function the tables are built from and fall back to."""
     return _launch(_bridge_force_solved_kernel, (radius_a, radius_b, gap, volume, contact_angle, surface_tension),
                    [_F] * 6, device)
@@ -191,6 +193,6 @@ def rupture_distance(volume, contact_angle, *, device=None):
 def bridge_volume(water_content, radius_a, radius_b, density_solid, density_water, n_bridges_a=1,
                   n_bridges_b=1, *, device=None):
     """Bridge liquid volume in m^3 from the gravimetric water content (Shi & McCarthy 2008 sharing rule,
-    see ``kernels.cohesion.bridge_volume_from_water``)."""
+    see ``kernels.solvers.cohesion.bridge_volume_from_water``)."""
     return _launch(_volume_kernel, (water_content, radius_a, radius_b, density_solid, density_water,
                                     n_bridges_a, n_bridges_b), [_F] * 5 + [_I] * 2, device)

@@ -75,7 +75,7 @@ def integrate(
     xn = x[i] + vi * dt
     x[i] = xn
     # the Verlet-list displacement test of the next step, fused here: it saves that step a memset and a
-    # pass over x and x_build (two graph nodes of five per DEM step; bench/NOTES.md)
+    # pass over x and x_build
     if list_stale(1, xn, x_build[i], half_skin2):
         stale[0] = 1
     if rotation != 0:

@@ -22,18 +22,16 @@ listed: retired). ``displacement_check`` raises ``flag[0]`` when a particle has 
 skin, so no pair can have closed in by more than the skin, or when a particle retired or came back; the
 host runs the build under ``wp.capture_if(flag)``. :func:`build_list` writes the new list into the spare
 buffers, carrying each pair's history over by partner id from the old list (a linear search over the
-particle's old entries, the only search left); the host copies it back into the primary buffers, so the
+particle's old entries); the host copies it back into the primary buffers, so the
 buffers the contact kernel sees never change and a CUDA graph can replay any number of steps.
 """
 
 import warp as wp
 
-from warp_sphdem.kernels import GRID_LOOP_MAX_UNROLL
+# forward only (halves compile time); max_unroll 1 as in kernels.neighbors
+wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
-# forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
-wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
-
-from warp_sphdem.kernels.neighbors import Grid, grid_cell, grid_row_range
+from warp_sphdem.kernels.neighbors import Grid, grid_query, grid_query_next
 
 FAR = wp.constant(1.0e30)  # m, x_build of a particle outside the list
 FAR_TEST = wp.constant(1.0e29)
@@ -122,48 +120,48 @@ def build_list(
         return
     ri = radius[i]
     cnt = int(0)
-    c = grid_cell(grid, xi_)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            rng = grid_row_range(grid, c, dy, dz)
-            for k in range(rng[0], rng[1]):
-                j = grid.sorted_ids[k]
-                if j == i:
-                    continue
-                d = x[j] - xi_
-                dist2 = wp.dot(d, d)
-                touch = ri + radius[j] + skin
-                reach = touch + bridge_search
-                if dist2 >= reach * reach:
-                    continue
-                near = dist2 < touch * touch
-                if not near and cohesion == 0:
-                    continue
-                e = entry_pack(j, 0)
-                xi = wp.vec3(0.0)
-                bv = float(0.0)
-                bf = float(0.0)
-                for s in range(n_old):
-                    ko = s * stride + t_old
-                    eo = entry_old[ko]
-                    if entry_partner(eo) == j:
-                        e = eo
-                        if entry_state(eo) != 0:
-                            xi = xi_old[ko]
-                            if cohesion != 0:
-                                bv = bvol_old[ko]
-                                bf = bforce_old[ko]
-                        break
-                if not near and entry_state(e) == 0:
-                    continue  # apart and without a bridge: cannot matter before the next build
-                if cnt < capacity:
-                    kn = cnt * stride + t
-                    entry_new[kn] = e
-                    xi_new[kn] = xi
+    q = grid_query(grid, xi_)
+    while True:
+        q = grid_query_next(grid, q)
+        j = q.index
+        if j < 0:
+            break
+        if j == i:
+            continue
+        d = x[j] - xi_
+        dist2 = wp.dot(d, d)
+        touch = ri + radius[j] + skin
+        reach = touch + bridge_search
+        if dist2 >= reach * reach:
+            continue
+        near = dist2 < touch * touch
+        if not near and cohesion == 0:
+            continue
+        e = entry_pack(j, 0)
+        xi = wp.vec3(0.0)
+        bv = float(0.0)
+        bf = float(0.0)
+        for s in range(n_old):
+            ko = s * stride + t_old
+            eo = entry_old[ko]
+            if entry_partner(eo) == j:
+                e = eo
+                if entry_state(eo) != 0:
+                    xi = xi_old[ko]
                     if cohesion != 0:
-                        bvol_new[kn] = bv
-                        bforce_new[kn] = bf
-                cnt += 1
+                        bv = bvol_old[ko]
+                        bf = bforce_old[ko]
+                break
+        if not near and entry_state(e) == 0:
+            continue  # apart and without a bridge: cannot matter before the next build
+        if cnt < capacity:
+            kn = cnt * stride + t
+            entry_new[kn] = e
+            xi_new[kn] = xi
+            if cohesion != 0:
+                bvol_new[kn] = bv
+                bforce_new[kn] = bf
+        cnt += 1
     count_new[t] = wp.min(cnt, capacity)
     if cnt > capacity:
         wp.atomic_max(overflow, 0, 1)

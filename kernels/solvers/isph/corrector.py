@@ -11,10 +11,8 @@ the pairwise mirror P_i + :func:`wall_pressure_offset`; that is what holds the w
 
 import warp as wp
 
-from warp_sphdem.kernels import GRID_LOOP_MAX_UNROLL
-
-# forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
-wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
+# forward only (halves compile time); max_unroll 1 as in kernels.neighbors
+wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
 from warp_sphdem.kernels.guard import Boundary, face_open, in_outlet
 from warp_sphdem.kernels.neighbors import Grid, NeighborList

@@ -30,10 +30,8 @@ host measures which is faster.
 
 import warp as wp
 
-from warp_sphdem.kernels import GRID_LOOP_MAX_UNROLL
-
-# forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
-wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
+# forward only (halves compile time); max_unroll 1 as in kernels.neighbors
+wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
 from warp_sphdem.kernels.neighbors import Grid, NeighborList, grid_cell, grid_cell_id
 from warp_sphdem.kernels.solvers.isph.kernel import (SphParams, bspline_w, divergence_pair, grad_w, inertial_coefficient,

@@ -16,10 +16,8 @@ particle i (``wall_mass_seen``: i's apparent density on the wall lattice).
 
 import warp as wp
 
-from warp_sphdem.kernels import GRID_LOOP_MAX_UNROLL
-
-# forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
-wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
+# forward only (halves compile time); max_unroll 1 as in kernels.neighbors
+wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
 from warp_sphdem.kernels.neighbors import Grid, NeighborList
 from warp_sphdem.kernels.solvers.isph.kernel import (SphParams, bspline_w, effective_viscosity, grad_w, inertial_coefficient,
