@@ -101,3 +101,45 @@ def test_rebuild_after_motion(device):
     xa.assign(x2)
     g.build(xa)
     np.testing.assert_array_equal(g.count_neighbors(xa, 0.1).numpy(), brute_counts(x2, 0.1))
+
+
+def test_grid_walk_visits_rows_in_dz_dy_order_and_slots_in_sorted_order():
+    """The grid query (kernels.neighbors.grid_query / grid_query_next) that every neighbour sweep uses visits
+    the 27 cells around a point as 9 rows (dz, then dy, each from -1 to 1) of three x-adjacent cells, each
+    row's particles in sorted-slot order: the neighbour list it builds is exactly that walk filtered by
+    distance, so the sums of every sweep are formed in this order on every device."""
+    from warp_sphdem.kernels import neighbors as nk
+
+    rng = np.random.default_rng(7)
+    n, r = 400, 0.2
+    x = rng.uniform(-0.1, 1.1, size=(n, 3)).astype(np.float32)  # some outside the box: clamped cells
+    g = NeighborGrid([0, 0, 0], [1, 1, 1], r, n, device="cpu", margin_cells=0)
+    xa = wp.array(x, dtype=wp.vec3, device="cpu")
+    g.build(xa)
+    cap = 64
+    nl = nk.NeighborList()
+    nl.nbr = wp.zeros((cap, n), dtype=wp.int32, device="cpu")
+    nl.count = wp.zeros(n, dtype=wp.int32, device="cpu")
+    nl.row_of_slot = wp.array(np.arange(n, dtype=np.int32), device="cpu")
+    overflow = wp.zeros(2, dtype=wp.int32, device="cpu")
+    wp.launch(nk.build_neighbor_list, dim=n, inputs=[g.view, xa, n, r, nl, overflow], device="cpu")
+    assert overflow.numpy()[0] == 0
+    ids, start, end = g.values.numpy()[:n], g.cell_start.numpy(), g.cell_end.numpy()
+    dims = np.array(g.dims)
+    lo = np.array([g.view.lo[0], g.view.lo[1], g.view.lo[2]], np.float32)
+    nbr, count = nl.nbr.numpy(), nl.count.numpy()
+    for slot in range(n):
+        i = ids[slot]
+        c = np.clip(np.floor((x[i] - lo) * np.float32(g.view.inv_cell)).astype(int), 0, dims - 1)
+        walk = []
+        for dz in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    cc = c + (dx, dy, dz)
+                    if np.all(cc >= 0) and np.all(cc < dims):
+                        cid = (cc[2] * dims[1] + cc[1]) * dims[0] + cc[0]
+                        walk += [j for j in ids[start[cid]:end[cid]]]
+        d = x[walk] - x[i]
+        expect = [j for j, dd in zip(walk, (d * d).sum(1)) if dd < np.float32(r * r)]
+        assert list(nbr[: count[slot], slot]) == expect
+    assert count.min() >= 1 and count.max() > 5  # itself, and a real neighbourhood
