@@ -20,9 +20,10 @@ is written once, as a query in the style of Warp's ``hash_grid_query``::
             break
         ...
 
-It visits rows in (dz, dy) order, each row's slots in sorted order (x-cell, then particle order), so every
-sum over the walk is formed in the same order on every device. A Warp function receives its struct
-argument by value, hence the query is returned rather than advanced in place.
+It visits rows in (dz, dy) order, each row's slots in sorted order: the order of a per-cell walk in
+(dz, dy, dx, slot), so every sum over the walk is formed in the same order on every device. The advance
+comes first in the loop body, so ``continue`` is safe there. A Warp function receives its struct argument
+by value, hence the query is returned rather than advanced in place.
 """
 
 import warp as wp
@@ -102,6 +103,10 @@ def grid_query(grid: Grid, x: wp.vec3):
 def grid_query_next(grid: Grid, q: GridQuery):
     """The walk ``q`` advanced by one particle: its ``index`` is the next candidate, or -1 at the end."""
     r = q
+    if r.slot < r.end:  # within a row: the common case first, which compiles to the tighter loop
+        r.index = grid.sorted_ids[r.slot]
+        r.slot += 1
+        return r
     while r.slot >= r.end and r.row < 9:
         rng = grid_row_range(grid, r.cell, r.row % 3 - 1, r.row // 3 - 1)
         r.slot = rng[0]

@@ -166,9 +166,9 @@ def test_bridge_volume_rule():
 
 
 def test_table_matches_per_call_solve_over_its_range():
-    """The per-scene table (kernels.cohesion.bridge_force_tabulated) against the per-call toroid solve it is
-    built from, over gap (contact .. rupture), volume (the table's 3e-4 .. 20 R^3, across the pendular cap)
-    and radius ratio: within 1e-3 relative, 0 past rupture, finite."""
+    """The per-scene table (kernels.solvers.cohesion_table.bridge_force_tabulated) against the per-call
+    toroid solve it is built from, over gap (contact .. rupture), volume (the table's 3e-4 .. 20 R^3, across
+    the pendular cap) and radius ratio: within 1e-3 relative, 0 past rupture, finite."""
     th = 0.0
     v = np.geomspace(3.1e-4, 19.0, 23)[:, None, None] * R ** 3
     ratio = np.array([1.0, 1.37, 2.9])[None, :, None]

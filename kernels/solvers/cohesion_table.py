@@ -169,8 +169,9 @@ def in_table(bt: BridgeTable, rr: float, lnv: float):
 def bridge_force_tabulated(bt: BridgeTable, r1: float, r2: float, gap: float, volume: float,
                            surface_tension: float):
     """The force of :func:`liquid_bridge_force` (N, kappa not applied) at the table's contact angle
-    ``bt.theta``, by trilinear interpolation of the per-scene table; the same rupture rule (0 past s_c, exact), the same clamp to attraction. Falls back to
-    the per-call solve where the pair lies outside the table."""
+    ``bt.theta``, by trilinear interpolation of the per-scene table; the same rupture rule (0 past s_c,
+    exact), the same clamp to attraction. Falls back to the per-call solve where the pair lies outside the
+    table."""
     if volume <= 0.0 or r1 <= 0.0 or r2 <= 0.0 or surface_tension <= 0.0:
         return 0.0
     if not within_rupture(gap, volume, bt.theta):

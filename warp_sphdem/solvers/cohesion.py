@@ -30,10 +30,11 @@ def _planes(radius_ratio_max: float) -> int:
 
 
 def bridge_table(contact_angle: float, radius_ratio_max: float = 1.0, *, device=None):
-    """The per-scene force table of ``kernels.solvers.cohesion_table.bridge_force_tabulated`` for one contact angle
-    (rad) and radius ratios up to ``radius_ratio_max`` (R_large / R_small), built on ``device`` by the
-    toroid solve at every node (cached: a table for a given angle and ratio range is built once). Angles
-    above ``kernels.solvers.cohesion_table.TABLE_THETA_MAX`` get an empty table (every call solves)."""
+    """The per-scene force table of ``kernels.solvers.cohesion_table.bridge_force_tabulated`` for one
+    contact angle (rad) and radius ratios up to ``radius_ratio_max`` (R_large / R_small), built on
+    ``device`` by the toroid solve at every node (cached: a table for a given angle and ratio range is
+    built once). Angles above ``kernels.solvers.cohesion_table.TABLE_THETA_MAX`` get an empty table (every
+    call solves)."""
     device = wp.get_device(device)
     theta = float(np.float32(min(max(float(contact_angle), 0.0), 0.5 * math.pi)))
     planes = _planes(radius_ratio_max)
@@ -66,8 +67,8 @@ def bridge_table(contact_angle: float, radius_ratio_max: float = 1.0, *, device=
 
 def table_covers(bt, water_content: float, density_ratio: float, radius_ratio_max: float, max_bridges: int) -> bool:
     """Whether every bridge a scene can form lies inside table ``bt``, so that the DEM step may use the
-    table alone (``kernels.solvers.cohesion_table.bridge_force_table_only``): its contact angle tabulated, radius ratios
-    up to ``radius_ratio_max`` in its planes, and V / R1^3 of the sharing rule of
+    table alone (``kernels.solvers.cohesion_table.bridge_force_table_only``): its contact angle tabulated,
+    radius ratios up to ``radius_ratio_max`` in its planes, and V / R1^3 of the sharing rule of
     ``kernels.solvers.cohesion.bridge_volume_from_water`` inside its range for 1 to ``max_bridges`` bridges a
     particle (the neighbour-list capacity) and radius ratios 1 to ``radius_ratio_max``:
     v = w (rho_s / rho_w) (2 pi / 3) (1 / n_a + rr^3 / n_b)."""
@@ -179,8 +180,9 @@ def bridge_force(radius_a, radius_b, gap, volume, contact_angle, surface_tension
 
 
 def bridge_force_solved(radius_a, radius_b, gap, volume, contact_angle, surface_tension, *, device=None):
-    """:func:`bridge_force` without kappa by the per-call toroid solve (``kernels.solvers.cohesion.liquid_bridge_force``),
-    the function the tables are built from and fall back to."""
+    """:func:`bridge_force` without kappa by the per-call toroid solve
+    (``kernels.solvers.cohesion.liquid_bridge_force``), the function the tables are built from and fall
+    back to."""
     return _launch(_bridge_force_solved_kernel, (radius_a, radius_b, gap, volume, contact_angle, surface_tension),
                    [_F] * 6, device)
 
