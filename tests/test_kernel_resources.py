@@ -1,12 +1,13 @@
 """tools/kernel_resources.py reads registers and spill frames from an ahead-of-time cubin (no GPU needed)."""
 
 import importlib.util
+import inspect
 from pathlib import Path
 
 import pytest
 import warp as wp
 
-from warp_sphdem.kernels.solvers.dem.contact import _HAS_MAXNREG
+_HAS_MAXNREG = "cuda_max_registers" in inspect.signature(wp.kernel).parameters  # Warp >= 1.20
 
 _spec = importlib.util.spec_from_file_location(
     "kernel_resources", Path(__file__).resolve().parents[1] / "tools" / "kernel_resources.py")
