@@ -36,6 +36,7 @@ import warp as wp
 
 from warp_sphdem.kernels import neighbors as nk
 from warp_sphdem.kernels.solvers.dem import contact as dc
+from warp_sphdem.kernels.solvers.dem import walls as dw
 from warp_sphdem.kernels.solvers.dem import integrate as di
 from warp_sphdem.kernels.solvers.dem import neighbors as dn
 from warp_sphdem.neighbors import NeighborGrid
@@ -155,10 +156,10 @@ class DemSolver(ContactViews, Solver):
         self.cyl_a = wp.array(np.asarray(a, np.float32), dtype=wp.vec4, device=self.device)
         self.cyl_b = wp.array(np.asarray(b, np.float32), dtype=wp.vec4, device=self.device)
         self.n_cyl = len(cyl)
-        if self.n_cyl > 32 - dc.WALL_FACES:
+        if self.n_cyl > 32 - dw.WALL_FACES:
             raise SceneError(f"{self.scene.scene.name}: domain.cylinders: {self.n_cyl} walls; allowed: at most "
-                             f"{32 - dc.WALL_FACES} with DEM")
-        self.n_wall = dc.WALL_FACES + self.n_cyl
+                             f"{32 - dw.WALL_FACES} with DEM")
+        self.n_wall = dw.WALL_FACES + self.n_cyl
 
     def _allocate(self, n: int):
         """The Verlet list (``dem.neighbors``): primary buffers, updated in place by the contact kernel, and

@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from warp_sphdem.kernels.solvers.dem import contact as dc
+from warp_sphdem.kernels.solvers.dem import walls as dw
 
 __all__ = ["ContactViews", "live_slots"]
 
@@ -54,7 +55,7 @@ class ContactViews:
                     k += 1
             for w in range(W):
                 if (int(mask[i]) >> w) & 1:
-                    part[i, k] = dc.WALL_PARTNER0 - w if w < dc.WALL_FACES else dc.CYL_PARTNER0 - (w - dc.WALL_FACES)
+                    part[i, k] = dw.WALL_PARTNER0 - w if w < dw.WALL_FACES else dw.CYL_PARTNER0 - (w - dw.WALL_FACES)
                     xi[i, k] = wxi[i, w]
                     flag[i, k] = dc.SLOT_CONTACT
                     k += 1

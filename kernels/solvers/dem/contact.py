@@ -33,11 +33,11 @@ wp.set_module_options({"enable_backward": False})
 from warp_sphdem.kernels.guard import Boundary
 from warp_sphdem.kernels.solvers.cohesion_table import BridgeTable, bridge_force_table_only, bridge_force_tabulated
 from warp_sphdem.kernels.solvers.cohesion import bridge_volume_from_water, rupture_distance, within_rupture
-from warp_sphdem.kernels.solvers.dem.laws import (ContactParams, damping_coefficient, effective_mass,  # noqa: F401
+from warp_sphdem.kernels.solvers.dem.laws import (ContactParams, damping_coefficient, effective_mass,
                                                   normal_force, onset_approach_speed, rolling_moment,
                                                   rotate_history, saturation_factor, tangential_spring)
 from warp_sphdem.kernels.solvers.dem.neighbors import entry_pack, entry_partner, entry_state
-from warp_sphdem.kernels.solvers.dem.walls import CYL_PARTNER0, WALL_FACES, WALL_PARTNER0, wall_contacts  # noqa: F401
+from warp_sphdem.kernels.solvers.dem.walls import wall_contacts
 
 SLOT_BRIDGE = wp.constant(1)  # slot state: liquid bridge between separated particles
 SLOT_CONTACT = wp.constant(2)  # slot state: overlapping (in contact) this step
