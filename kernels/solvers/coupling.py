@@ -24,14 +24,13 @@ fraction only (the porosity carries it), so fluid and grains together feel -grad
 
 import warp as wp
 
-from warp_sphdem.kernels import GRID_LOOP_MAX_UNROLL
 from warp_sphdem.kernels.guard import Boundary, face_open, in_outlet
 from warp_sphdem.kernels.neighbors import Grid, grid_cell, grid_row_range
 from warp_sphdem.kernels.solvers.closures import drag_coefficient_per_solid, inertial_coefficient, particle_drag
 from warp_sphdem.kernels.solvers.isph.kernel import bspline_w, grad_w
 
-# forward only (halves compile time); the neighbour-cell sweeps not unrolled (GRID_LOOP_MAX_UNROLL)
-wp.set_module_options({"enable_backward": False, "max_unroll": GRID_LOOP_MAX_UNROLL})
+# forward only (halves compile time); max_unroll 1 as in kernels.neighbors
+wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
 
 @wp.func
