@@ -276,7 +276,7 @@ def test_float32_pressure_solve_true_residual_floor():
         sim.step()
     K, b = w.dense_operator()
     x = np.zeros(w.n)
-    x[w.perm.numpy()[: w.n]] = w.x_r.numpy()[: w.n]
+    x[w.perm.numpy()[: w.n]] = w.ppe.x_r.numpy()[: w.n]
     true = np.linalg.norm(b - K @ x) / np.linalg.norm(b)
     assert w.stats()["cg_residual_rel_last"] <= 1e-8
     assert PPE_FLOAT32_FLOOR <= true < 5.0 * PPE_FLOAT32_FLOOR
