@@ -1,4 +1,4 @@
-"""Command line: ``warp-sphdem run | list | export-usd | render``.
+"""Command line: ``warp-sphdem run | list | export-usd | render | bench``.
 
 Exit codes: 0 done, 1 internal error, 2 bad input (one-line message, nothing written), 3 diverged.
 """
@@ -59,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--field", default="vz")
     rd.add_argument("--slice", default=None, help="e.g. y=0.025 (a slab of one particle diameter)")
     rd.add_argument("--frames", default=None, help="e.g. 0,5,10 or 0:20:5 (default: 6 evenly spaced)")
+
+    from warp_sphdem.benchmark import add_arguments as _bench_arguments
+
+    _bench_arguments(sub.add_parser("bench", help="time the step on this device; writes bench/results/<card>.json"))
     return p
 
 
@@ -129,6 +133,11 @@ def main(argv=None) -> int:
 
             return export_usd(args.run_dir, stride=args.stride, fields=args.fields, ascii=args.ascii,
                               color_by=args.color_by)
+        if args.command == "bench":
+            quiet_warp()
+            from warp_sphdem.benchmark import run_bench
+
+            return run_bench(args)
         if args.command == "render":
             from warp_sphdem.io.render import render_run
 
