@@ -1,12 +1,14 @@
 """tools/kernel_resources.py reads registers and spill frames from an ahead-of-time cubin (no GPU needed)."""
 
 import importlib.util
+import inspect
 from pathlib import Path
 
 import pytest
 import warp as wp
 
-from warp_sphdem.kernels.solvers.dem.contact import _HAS_MAXNREG
+# Warp >= 1.20 takes a per-kernel register cap
+_HAS_MAXNREG = "cuda_max_registers" in inspect.signature(wp.kernel).parameters
 
 _spec = importlib.util.spec_from_file_location(
     "kernel_resources", Path(__file__).resolve().parents[1] / "tools" / "kernel_resources.py")

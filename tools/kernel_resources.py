@@ -1,18 +1,16 @@
 """Registers, local-memory frame and theoretical occupancy of every device kernel, without a GPU.
 
-Compiles each module of ``warp_sphdem.kernels`` (and the contact kernel's variants) ahead of time for one
+Compiles each module of ``warp_sphdem.kernels`` (and the contact kernel its factory builds) ahead of time for one
 CUDA architecture with Warp's NVRTC (``wp.compile_aot_module``: no driver needed), reads the cubin's
 ``.nv.info`` attributes (EIATTR_REGCOUNT: registers per thread; EIATTR_FRAME_SIZE: stack frame per thread,
 where spills go; static shared memory from the ``.nv.shared.<kernel>`` sections) and derives the
 theoretical occupancy at the launch's block size from the SM limits of that architecture. It answers
 "what limits a latency-bound kernel" before a GPU run, and "did a change add registers" after one; the
-runtime effect still has to be measured (``tools/bench.py``). Counts are for the NVRTC of the installed
+runtime effect still has to be measured (``warp-sphdem bench``). Counts are for the NVRTC of the installed
 Warp; another version may allocate a few registers differently.
 
     python tools/kernel_resources.py                      # sm_90 (H100 / H200), block 256
-    python tools/kernel_resources.py --arch 80 --json bench/kernel-resources-sm80.json
-    python tools/kernel_resources.py --contact-caps 96,80,64   # the contact kernel under __maxnreg__ caps
-    python tools/kernel_resources.py --grid-loop-unroll 16     # the neighbour-cell sweeps as Warp unrolls them
+    python tools/kernel_resources.py --arch 80 --json kernel-resources-sm80.json
 """
 
 from __future__ import annotations
@@ -26,6 +24,8 @@ import struct
 import sys
 import tempfile
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's package, not an installed one
 
 # per-SM limits (CUDA C Programming Guide, "Compute capabilities" table): registers, threads, blocks,
 # shared memory bytes usable by blocks, register allocation unit per warp
@@ -118,33 +118,27 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--arch", type=int, default=90, choices=sorted(SM_LIMITS))
     ap.add_argument("--block-dim", type=int, default=256, help="threads per block of the launches (Warp's default 256)")
-    ap.add_argument("--contact-caps", default="", help="also compile the contact kernel with these __maxnreg__ caps")
-    ap.add_argument("--grid-loop-unroll", type=int, default=None, help="compile the neighbour-cell sweep modules "
-                    "(kernels.GRID_LOOP_MODULES) with this max_unroll instead of kernels.GRID_LOOP_MAX_UNROLL "
-                    "(16: Warp's default)")
     ap.add_argument("--json", default=None, help="write the table here as JSON")
     args = ap.parse_args(argv)
 
     import warp as wp
 
     wp.config.quiet = True
+    wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
     wp.init()
     import warp_sphdem.kernels as pkg
     from warp_sphdem.kernels.solvers.dem import contact as dc
 
-    if args.grid_loop_unroll is not None:
-        from bench import set_grid_loop_unroll
-
-        set_grid_loop_unroll(args.grid_loop_unroll)
-    targets = [(info.name, importlib.import_module(f"warp_sphdem.kernels.{info.name}"))
-               for info in pkgutil.iter_modules(pkg.__path__)]
-    unroll = pkg.GRID_LOOP_MAX_UNROLL if args.grid_loop_unroll is None else args.grid_loop_unroll
-    caps = [None] + [int(c) for c in filter(None, args.contact_caps.split(","))]
-    for table_only in (True, False):
-        for cap in caps:
-            k = dc.contact_forces_kernel(table_only=table_only, max_registers=cap)
-            label = f"dem_contact[{'table_only' if table_only else 'with_solve'}{f', maxnreg {cap}' if cap else ''}]"
-            targets.append((label, k.module))
+    targets = []
+    for info in pkgutil.walk_packages(pkg.__path__, prefix="warp_sphdem.kernels."):
+        mod = importlib.import_module(info.name)
+        if not getattr(mod, "__path__", None):  # modules, not the packages around them
+            targets.append((info.name.removeprefix("warp_sphdem.kernels."), mod))
+    # the contact kernel is made by a factory (a closure over its compile-time options): the one the
+    # solver builds by default
+    factory = getattr(dc, "contact_forces_kernel", None)
+    if callable(factory) and not hasattr(factory, "module"):
+        targets.append(("dem_contact", factory().module))
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -156,11 +150,11 @@ def main(argv=None) -> int:
                 continue
             for path in paths:
                 for sym, res in sorted(cubin_resources(path).items()):
-                    if not label.startswith("dem_contact[") and "contact_forces_kernel__locals__" in sym:
-                        continue  # the closure kernels are listed under their variant labels
+                    if label != "dem_contact" and "contact_forces_kernel__locals__" in sym:
+                        continue  # the factory's kernel is listed under its own label
                     rows.append(dict(module=label, kernel=_short(sym), **res,
                                      **occupancy(res["registers"], res["shared_bytes"], args.block_dim, args.arch)))
-    print(f"sm_{args.arch}, block {args.block_dim}, Warp {wp.__version__}, neighbour-cell sweeps at max_unroll {unroll}")
+    print(f"sm_{args.arch}, block {args.block_dim}, Warp {wp.__version__}")
     print(f"{'module':<42} {'kernel':<34} {'regs':>5} {'frame B':>8} {'smem B':>7} {'blocks/SM':>9} {'occupancy':>9}  limit")
     for r in rows:
         print(f"{r['module'][:42]:<42} {r['kernel'][:34]:<34} {r['registers']:>5} {r['frame_bytes']:>8} "
@@ -168,7 +162,6 @@ def main(argv=None) -> int:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(dict(arch=args.arch, block_dim=args.block_dim, warp_version=wp.__version__,
-                                                   grid_loop_max_unroll=unroll,
                                                    command="python tools/kernel_resources.py " + " ".join(argv or sys.argv[1:]),
                                                    kernels=rows), indent=1) + "\n")
     return 0

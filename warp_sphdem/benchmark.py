@@ -111,19 +111,17 @@ def copy_bandwidth(device) -> float:
     return 2.0 * 4.0 * n / best
 
 
-def time_steps(sim, seconds: float, min_chunks: int = 2) -> dict:
+def time_steps(sim, seconds: float, chunk: int | None = None, min_chunks: int = 1) -> dict:
     """Warm-up then steady-state timing of ``sim.advance``: the first chunk compiles the kernels and (on
-    CUDA) captures the graph, a second one runs untimed, then chunks are timed until ``seconds`` of wall
-    time have passed (at least ``min_chunks``). A chunk is ``time.guard_interval`` steps (even: the DEM
-    contact slots are double buffered), followed by the guard check as ``run_until`` does it."""
-    chunk = max(2, int(sim.scene.time.guard_interval))
+    CUDA) captures the graph, then chunks are timed until ``seconds`` of wall time have passed (at least
+    ``min_chunks``). A chunk is ``chunk`` steps (default ``time.guard_interval``; even: the DEM contact
+    slots are double buffered), each followed by the guard check as ``run_until`` does it."""
+    chunk = max(2, int(chunk or sim.scene.time.guard_interval))
     chunk -= chunk % 2
     t0 = time.perf_counter()
     sim.advance(chunk)
     _sync(sim.device)
     first = time.perf_counter() - t0
-    sim.advance(chunk)
-    _sync(sim.device)
     for s in sim.solvers.values():  # solver statistics (CG iterations) over the timed steps only
         if hasattr(s, "reset_stats"):
             s.reset_stats()
@@ -329,8 +327,10 @@ def tile_packing(tile: dict, n: int) -> tuple[np.ndarray, int, int]:
     touched a side wall of the tile touch their neighbour copy's grains (centres r from each face)."""
     m = len(tile["points"])
     q = max(1.0, n / m)
-    kx = max(1, int(math.ceil(math.sqrt(q))))
-    ky = max(1, int(round(q / kx)))
+    r = math.sqrt(q)
+    # the most nearly square kx x ky whose product is closest to q
+    kx, ky = min(((a, max(1, round(q / a))) for a in range(max(1, int(r) - 2), int(r) + 3)),
+                 key=lambda ab: (abs(ab[0] * ab[1] - q), abs(ab[0] - ab[1])))
     W = float(tile["width_m"])
     p = tile["points"]
     parts = [p + np.array([i * W, j * W, 0.0]) for i in range(kx) for j in range(ky)]
@@ -443,6 +443,7 @@ class Bench:
         self.seconds = seconds
         self.cache = cache
         self.settle_time = settle_time
+        self.chunk = None
         self.quiet = quiet
         self.commit = git_commit()
         self.path = Path(out) / f"{card_name(device)}.json"
@@ -501,12 +502,12 @@ class Bench:
             gc.collect()
 
     # -- generic timing of a built simulation
-    def measure(self, name: str, build, *, extra=None, profile: bool = False) -> dict:
+    def measure(self, name: str, build, *, extra=None, profile: bool = False, chunk: int | None = None) -> dict:
         t0 = time.perf_counter()
         sim = build()
         setup = time.perf_counter() - t0
         free0 = self.device.free_memory if self.gpu else None
-        st = time_steps(sim, self.seconds)
+        st = time_steps(sim, self.seconds, chunk or self.chunk)
         n = sum(sim.particle_counts().values())
         row = dict(name=name, particles=int(n), particle_counts=sim.particle_counts(),
                    particle_steps_per_s=n * st["steps"] / st["wall_s"],
@@ -754,7 +755,7 @@ class Bench:
         self.say(f"  memory {kind}: {bpp:.0f} B/particle, trying {n_try:.3e} ({note})")
         seconds, self.seconds = self.seconds, 0.0
         try:
-            row = self.measure(f"memory-{kind}", self._memory_build(kind, n_try))
+            row = self.measure(f"memory-{kind}", self._memory_build(kind, n_try), chunk=4)
         finally:
             self.seconds = seconds
         row.update(kind=kind, target_particles=target, target_fits=bool(free and target * bpp <= 0.9 * free),
@@ -764,7 +765,7 @@ class Bench:
         wp.synchronize_device(self.device)
 
     # -- Nsight Compute
-    def ncu(self, n: int, steps: int = 4, launch_count: int = 400):
+    def ncu(self, n: int, steps: int = 2, launch_count: int = 3000):
         exe = shutil.which("ncu")
         if not self.gpu or exe is None:
             self.add(dict(name="ncu", particles=0, particle_steps_per_s=None, bytes_per_particle=None,
@@ -780,7 +781,8 @@ class Bench:
             env = dict(os.environ)
             env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
             target = [sys.executable, "-m", "warp_sphdem.benchmark", "--target", kind, "--n", str(n), "--steps",
-                      str(steps), "--device", str(self.device)] + (["--cache", str(self.cache)] if self.cache else [])
+                      str(steps), "--device", str(self.device), "--settle-time", str(self.settle_time)] + (
+                ["--cache", str(self.cache)] if self.cache else [])
             # the same run without the profiler first: compiles the kernels into the cache and times the
             # steps that the profiler then sees
             t0 = time.perf_counter()
@@ -797,15 +799,20 @@ class Bench:
             p = subprocess.run(cmd, capture_output=True, text=True, env=env)
             ncu_s = time.perf_counter() - t0
             text = csv_path.read_text() if csv_path.exists() else ""
-            kernels = parse_ncu_csv(text)
+            kernels = parse_ncu_csv(text) or parse_ncu_csv(p.stdout)
             if not kernels:
                 raise RuntimeError(f"ncu gave no kernel rows (exit {p.returncode}): "
                                    f"{(p.stderr or text).strip().splitlines()[-3:]}")
             summ = ncu_summary(kernels, self.bw, steps=info["steps"])
+            launches = sum(k["launches"] for k in kernels.values())
+            summ["ncu_launches_profiled"] = launches
+            # the launch count cut the profiled range short: per-step figures cover part of the steps only
+            summ["ncu_range_truncated"] = launches >= launch_count
             self.add(dict(name=name, kind=kind, particles=info["particles"],
                           particle_steps_per_s=info.get("particle_steps_per_s"),
                           bytes_per_particle=info.get("bytes_per_particle"), packing=info.get("packing"),
                           profiled_steps=info["steps"], ncu_launch_count=launch_count,
+                          copy_bandwidth_bytes_per_s=self.bw,
                           ncu_cache_control="all (each kernel replayed with cold caches)",
                           target_run_s=warm_s, ncu_run_s=ncu_s, **summ))
         finally:
@@ -887,18 +894,19 @@ def ncu_summary(kernels: dict, copy_bw: float, steps: int = 1, top: int = 16) ->
 
 # ---- profiling target (run under ncu) -----------------------------------------------------------------
 
-def profile_target(kind: str, n: int, steps: int, device: str, cache) -> dict:
-    """Builds one benchmark case, warms it up (compile, capture), then runs ``steps`` steps between
-    cuProfilerStart and cuProfilerStop (the range ``ncu --profile-from-start off`` profiles). Prints one
-    JSON line."""
+def profile_target(kind: str, n: int, steps: int, device: str, cache, settle_time: float = 0.4) -> dict:
+    """Builds one benchmark case, warms it up (compile, capture) and times ``steps`` captured steps, then
+    runs ``steps`` eager steps between cuProfilerStart and cuProfilerStop (the range ``ncu
+    --profile-from-start off`` profiles). Prints one JSON line."""
     import warp as wp
 
     wp.config.quiet = True
+    wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
     wp.init()
     dev = wp.get_device(device)
     steps += steps % 2
     if kind == "dem":
-        tile = tile_for(n, device, cache, None, 0.3)
+        tile = tile_for(n, device, cache, None, settle_time)
         pts, kx, ky = tile_packing(tile, n)
         W = float(tile["width_m"])
         sim = _sim(poured_scene(pts, (kx * W, ky * W), tile["bed_height_m"], True, "ncu-dem"), dev)
@@ -906,7 +914,7 @@ def profile_target(kind: str, n: int, steps: int, device: str, cache) -> dict:
     elif kind == "isph":
         sim, packing = _sim(water_block_scene(n), dev), None
     else:
-        sc, _ = coupled_scene(n, tile_for(n // 2, device, cache, None, 0.3), dev.is_cuda)
+        sc, _ = coupled_scene(n, tile_for(n // 2, device, cache, None, settle_time), dev.is_cuda)
         sim, packing = _sim(sc, dev), "poured"
     sim.advance(steps)
     sim.advance(steps)
@@ -925,7 +933,13 @@ def profile_target(kind: str, n: int, steps: int, device: str, cache) -> dict:
 
             with wp.ScopedDevice(dev):
                 ctypes.CDLL("libcuda.so.1").cuProfilerStart()
-    sim.advance(steps)
+    # eager steps (the solvers' own graphs off too): every kernel a launch of its own for the profiler; a
+    # kernel's time and bytes do not depend on whether a graph launched it
+    for s in sim.solvers.values():
+        if getattr(s, "use_graph", False):
+            s.use_graph = False
+    for _ in range(steps):
+        sim.step()
     _sync(dev)
     if dev.is_cuda:
         if stop is not None:
@@ -966,6 +980,8 @@ def add_arguments(p):
     p.add_argument("--out", default="bench/results", help="folder of <card>.json (default bench/results)")
     p.add_argument("--seconds", type=float, default=None, help="timed wall seconds per case (default 2 on "
                    "CUDA, 1 on the CPU; at least two guard intervals of steps)")
+    p.add_argument("--chunk", type=int, default=None, help="steps per timed chunk (default the scene's "
+                   "time.guard_interval, 50)")
     p.add_argument("--main-resolution", default=None, help="preset of the main job (default seed on CUDA, ci on "
                    "the CPU)")
     p.add_argument("--main-end-time", type=float, default=None, help="simulated seconds of the main job (default "
@@ -1001,6 +1017,8 @@ def run_bench(args) -> int:
                 from None
     if args.seconds is not None and not (0.0 <= args.seconds <= 3600.0):
         raise SceneError("--seconds: allowed 0 .. 3600 s")
+    if args.chunk is not None and not (2 <= args.chunk <= 100_000):
+        raise SceneError("--chunk: allowed 2 .. 100000 steps")
     if args.settle_time is not None and not (0.0 < args.settle_time <= 10.0):
         raise SceneError("--settle-time: allowed (0, 10] s")
     device_name = resolve_device(args.device)
@@ -1017,6 +1035,7 @@ def run_bench(args) -> int:
     b = Bench(device, Path(args.out), "warp-sphdem bench " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["bench"]
                                                                        else sys.argv[1:]),
               seconds, cache, args.fresh, args.settle_time, args.quiet)
+    b.chunk = args.chunk
     for g in only:
         if g == "dem":
             b.dem(sizes, packings)
@@ -1051,10 +1070,30 @@ def _target_main(argv) -> int:
     ap.add_argument("--steps", type=int, default=4)
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--cache", default=None)
+    ap.add_argument("--settle-time", type=float, default=0.4)
     a = ap.parse_args(argv)
     cache = Path(a.cache) if a.cache else Path(tempfile.gettempdir()) / "warp-sphdem-bench"
-    print(json.dumps(profile_target(a.target, a.n, a.steps, a.device, cache)), flush=True)
+    print(json.dumps(profile_target(a.target, a.n, a.steps, a.device, cache, a.settle_time)), flush=True)
     return 0
+
+
+def merge_results(paths, out) -> dict:
+    """One results file from several of the same card: rows by name, a later file's row replacing an
+    earlier one's; the header (copy bandwidth, date, command) of the last file."""
+    docs = [json.loads(Path(p).read_text()) for p in paths]
+    names = {d.get("device_name") for d in docs}
+    if len(names) != 1:
+        raise ValueError(f"files of different cards: {sorted(map(str, names))}")
+    rows: dict = {}
+    for d in docs:
+        for r in d.get("results", []):
+            rows.pop(r["name"], None)
+            rows[r["name"]] = r
+    doc = {k: v for k, v in docs[-1].items() if k != "results"}
+    doc["results"] = list(rows.values())
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(json.dumps(doc, indent=1) + "\n")
+    return doc
 
 
 def main(argv=None) -> int:
@@ -1065,6 +1104,15 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--target" in argv:
         return _target_main(argv)
+    if argv[:1] == ["--merge"]:
+        ap = argparse.ArgumentParser(prog="python -m warp_sphdem.benchmark --merge",
+                                     description="merge results files of one card (later rows win)")
+        ap.add_argument("--merge", nargs="+", required=True)
+        ap.add_argument("-o", "--output", required=True)
+        a = ap.parse_args(argv)
+        doc = merge_results(a.merge, a.output)
+        print(f"wrote {a.output}: {len(doc['results'])} rows")
+        return 0
     ap = add_arguments(argparse.ArgumentParser(prog="warp-sphdem bench", description=__doc__.splitlines()[0]))
     args = ap.parse_args(argv)
     try:
