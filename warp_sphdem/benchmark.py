@@ -16,6 +16,8 @@ apart from the steady-state time. Groups (``--only``):
 - ``main``: the ground-collapse scene as ``warp-sphdem run`` runs it (outputs on): once in this process
   with the time in the steps and in the outputs apart and a per-kernel profile, once end to end as a
   separate ``warp-sphdem run`` process.
+- ``compile``: every kernel module built for the device at once (the one-off cost that the kernel cache
+  then saves).
 - ``memory``: the largest one-phase scene that fits the device (or the bytes per particle, free memory
   and count that show why a target count does not).
 - ``ncu``: Nsight Compute over a short run of each of DEM, ISPH and coupled (CUDA with ``ncu`` only):
@@ -48,7 +50,7 @@ import numpy as np
 __all__ = ["main", "card_name", "git_commit", "copy_bandwidth", "poured_tile", "tile_packing", "parse_ncu_csv",
            "ncu_summary", "GROUPS"]
 
-GROUPS = ("dem", "isph", "coupled", "main", "memory", "ncu")
+GROUPS = ("compile", "dem", "isph", "coupled", "main", "memory", "ncu")
 DEFAULT_GROUPS = ("dem", "isph", "coupled", "main")
 D = 0.003  # grain diameter and water spacing of every benchmark scene (m): the paper's 3 mm
 
@@ -706,6 +708,7 @@ class Bench:
                        outside_run_loop_s=wall - run_wall if run_wall else None, sim_time_s=sim_t,
                        steps=summ.get("steps"), frames=summ.get("frames"),
                        end_to_end_wall_s_per_sim_s=wall / sim_t if sim_t else None,
+                       # the run loop of `warp-sphdem run`: steps, guard checks, frames and metrics
                        wall_s_per_sim_s=run_wall / sim_t if (run_wall and sim_t) else None,
                        particle_steps_per_s=summ.get("particle_steps_per_s"),
                        bytes_per_particle=(summ.get("device_bytes") or 0) / max(n, 1) if n else None,
@@ -714,6 +717,48 @@ class Bench:
             self.add(row)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
+
+    # -- compilation
+    def compile(self):
+        self.guarded("compile", self._compile)
+
+    def _compile(self):
+        """Every kernel module compiled for the device at once (Warp's parallel module build where it has
+        one), timed: the one-off cost that later cases then load from the kernel cache. The factory-made
+        kernels (the contact kernel) are those that the solvers of a small coupled scene build."""
+        import importlib
+        import pkgutil
+
+        import warp as wp
+
+        import warp_sphdem.kernels as pkg
+        from warp_sphdem.scene.loading import load_scene
+
+        for info in pkgutil.walk_packages(pkg.__path__, prefix="warp_sphdem.kernels."):
+            mod = importlib.import_module(info.name)
+            factory = getattr(mod, "contact_forces_kernel", None)
+            if callable(factory) and not hasattr(factory, "module"):
+                factory()  # the factory's default kernel joins the parallel build
+        workers = os.cpu_count() or 1
+        t0 = time.perf_counter()
+        try:
+            wp.force_load(device=self.device, max_workers=workers)
+        except TypeError:  # a Warp without parallel module builds
+            workers = 1
+            wp.force_load(device=self.device)
+        wall = time.perf_counter() - t0
+        # then what building and stepping small scenes still compiles (kernels made for a scene's options)
+        t0 = time.perf_counter()
+        for scene in ("ground-collapse", "dam-break"):
+            sim = _sim(load_scene(scene, resolution="ci", gpu=self.gpu).scene, self.device)
+            sim.advance(2)
+            _sync(self.device)
+        rest = time.perf_counter() - t0
+        self.add(dict(name="compile", particles=0, particle_steps_per_s=None, bytes_per_particle=None,
+                      compile_wall_s=wall, workers=workers, small_scenes_s=rest, compile_total_s=wall + rest,
+                      note="every imported kernel module built for this device in parallel, then two ci scenes "
+                           "built and stepped (their scene-specific kernels); near 0 where the kernel cache held "
+                           "them"))
 
     # -- memory
     def memory(self, target: int = 100_000_000):
@@ -1046,6 +1091,8 @@ def run_bench(args) -> int:
         elif g == "main":
             b.main_job(args.main_resolution or ("seed" if gpu else "ci"),
                        args.main_end_time if args.main_end_time is not None else (1.0 if gpu else 0.05))
+        elif g == "compile":
+            b.compile()
         elif g == "memory":
             b.memory(int(args.memory_target))
         elif g == "ncu":
