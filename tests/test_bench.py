@@ -88,3 +88,11 @@ def test_ncu_csv_per_kernel_bytes_time_and_roofline():
     assert s["ncu_roofline_fraction"] == pytest.approx(4e6 / 4e-6 / 3e12)
     assert s["ncu_kernels"]["integrate"]["ms_per_step"] == pytest.approx(1e-3)
     assert bm.parse_ncu_csv("==PROF== no kernels were profiled") == {}
+
+
+def test_kernel_names_map_to_their_modules():
+    assert bm.kernel_label("integrate_1592d51a_cuda_kernel_forward") == "integrate"
+    assert bm.kernel_label("contact_forces_kernel__locals__contact_forces_28a6f4c7_cuda_kernel_forward") == \
+        "contact_forces_kernel__locals__contact_forces"
+    mods = bm._kernel_module_map()
+    assert mods["integrate"] == "solvers.dem.integrate" and mods["retire_and_check"] == "guard"

@@ -837,7 +837,9 @@ class Bench:
                 raise RuntimeError(f"target run failed: {warm.stderr.strip().splitlines()[-1:]}")
             info = json.loads(warm.stdout.strip().splitlines()[-1])
             csv_path = tmp / "ncu.csv"
-            cmd = [exe, "--csv", "--print-units", "base", "--profile-from-start", "off",
+            # clocks as the application runs them (the copy bandwidth is measured so too), caches flushed
+            # before each kernel (ncu's default): each kernel's bytes as if it ran alone
+            cmd = [exe, "--csv", "--print-units", "base", "--profile-from-start", "off", "--clock-control", "none",
                    "--metrics", "gpu__time_duration.sum,dram__bytes_read.sum,dram__bytes_write.sum",
                    "--launch-count", str(launch_count), "--log-file", str(csv_path)] + target
             t0 = time.perf_counter()
@@ -858,7 +860,7 @@ class Bench:
                           bytes_per_particle=info.get("bytes_per_particle"), packing=info.get("packing"),
                           profiled_steps=info["steps"], ncu_launch_count=launch_count,
                           copy_bandwidth_bytes_per_s=self.bw,
-                          ncu_cache_control="all (each kernel replayed with cold caches)",
+                          ncu_cache_control="all (caches flushed before each kernel)", ncu_clock_control="none",
                           target_run_s=warm_s, ncu_run_s=ncu_s, **summ))
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
