@@ -505,6 +505,7 @@ class Bench:
 
     # -- generic timing of a built simulation
     def measure(self, name: str, build, *, extra=None, profile: bool = False, chunk: int | None = None) -> dict:
+        free_before = self.device.free_memory if self.gpu else None
         t0 = time.perf_counter()
         sim = build()
         setup = time.perf_counter() - t0
@@ -515,7 +516,9 @@ class Bench:
                    particle_steps_per_s=n * st["steps"] / st["wall_s"],
                    bytes_per_particle=sim.device_bytes() / max(n, 1), setup_s=setup, **st)
         if free0 is not None:
+            # what the card's free memory fell by while the scene was built (Warp's allocator included)
             row["device_free_bytes"] = int(free0)
+            row["device_allocated_bytes"] = int(free_before - free0)
         for k, s in sim.solvers.items():
             stats = s.stats() if hasattr(s, "stats") else {}
             if stats:
@@ -543,8 +546,8 @@ class Bench:
             cnt = dem.contact_counts()
             lens = dem.list_lengths()
             return dict(contacts_per_grain=float(cnt.mean()), list_entries_per_grain=float(lens.mean()),
-                        list_entries_max=int(lens.max()), contact_capacity=int(dem.capacity),
-                        neighbor_skin_d=float(dem.skin / sim.scene.soil.diameter))
+                        list_entries_max=int(lens.max()), contact_capacity=int(sim.scene.soil.contact_capacity),
+                        neighbor_skin_d=float(sim.scene.soil.neighbor_skin))
 
         info = {}
         if packing == "poured":
@@ -580,7 +583,7 @@ class Bench:
 
         def extra(sim):
             w = sim.solvers["water"]
-            return dict(cg_tolerance=float(w.tol), wall_particles=int(getattr(w, "n_wall", 0)))
+            return dict(cg_tolerance=float(sim.scene.water.ppe_tolerance), wall_particles=int(getattr(w, "n_wall", 0)))
 
         row = self.measure(name, build, extra=extra, profile=(n >= 1_000_000))
         row["scene"] = "water block 1 x 1 x 2 in a walled tank twice its length, d = 3 mm"
