@@ -545,6 +545,8 @@ class Bench:
             dem = sim.solvers["soil"]
             cnt = dem.contact_counts()
             lens = dem.list_lengths()
+            # contacts: the pairs holding contact history (with cohesion also bridged pairs apart) plus the
+            # walls touched, per grain; list entries: the Verlet-list candidates per grain
             return dict(contacts_per_grain=float(cnt.mean()), list_entries_per_grain=float(lens.mean()),
                         list_entries_max=int(lens.max()), contact_capacity=int(sim.scene.soil.contact_capacity),
                         neighbor_skin_d=float(sim.scene.soil.neighbor_skin))
