@@ -324,29 +324,31 @@ def poured_tile(device: str, width: int = 32, height: int = 64, *, d: float = D,
     return out
 
 
-def tile_packing(tile: dict, n: int) -> tuple[np.ndarray, int, int]:
-    """Copies of a settled tile side by side (x, y) to about ``n`` grains: (points, kx, ky). Grains that
-    touched a side wall of the tile touch their neighbour copy's grains (centres r from each face)."""
+def tile_packing(tile: dict, n: int, aspect: float = 1.0) -> tuple[np.ndarray, int, int]:
+    """Copies of a settled tile side by side (x, y) to about ``n`` grains, about ``aspect`` times as many
+    along x as along y: (points, kx, ky). Grains that touched a side wall of the tile touch their neighbour
+    copy's grains (centres r from each face)."""
     m = len(tile["points"])
     q = max(1.0, n / m)
-    r = math.sqrt(q)
-    # the most nearly square kx x ky whose product is closest to q
-    kx, ky = min(((a, max(1, round(q / a))) for a in range(max(1, int(r) - 2), int(r) + 3)),
-                 key=lambda ab: (abs(ab[0] * ab[1] - q), abs(ab[0] - ab[1])))
+    r = math.sqrt(q / aspect)
+    # of the kx x ky near the aspect whose product is within 5 % of q, the nearest the aspect
+    kx, ky = min(((max(1, round(q / b)), b) for b in range(max(1, int(r) - 2), int(r) + 3)),
+                 key=lambda ab: (abs(ab[0] * ab[1] - q) > 0.05 * q, abs(ab[0] / ab[1] - aspect),
+                                 abs(ab[0] * ab[1] - q)))
     W = float(tile["width_m"])
     p = tile["points"]
     parts = [p + np.array([i * W, j * W, 0.0]) for i in range(kx) for j in range(ky)]
     return np.concatenate(parts), kx, ky
 
 
-def tile_for(n: int, device: str, cache, log, settle_time: float) -> dict:
-    """The poured tile for a target count: 32 x 32 cells (about 32,000 grains) from 30,000 grains up,
-    narrower below so that one tile is about n grains."""
-    if n >= 30_000:
+def tile_for(n: int, device: str, cache, log, settle_time: float, height: int = 64) -> dict:
+    """The poured tile for a target count: 32 x 32 cells (about 500 grains per cell layer of 64) from
+    30,000 grains up, narrower below so that one tile is about n grains; ``height`` cells of loose fill."""
+    if n >= 30_000 * height / 64:
         width = 32
     else:
-        width = max(6, int(round(math.sqrt(n / (64 * 0.486)))))
-    return poured_tile(device, width, 64, settle_time=settle_time, cache=cache, log=log)
+        width = max(6, int(round(math.sqrt(n / (height * 0.486)))))
+    return poured_tile(device, width, height, settle_time=settle_time, cache=cache, log=log)
 
 
 def lattice_scene(n: int, cohesion: bool):
@@ -389,18 +391,30 @@ def water_block_scene(n: int, tol: float = 1e-6):
     return from_dict(Scene, data, src="bench")
 
 
+# the ground-collapse box: 300 mm along x, 50 mm deep; its bed about 200 mm high (COUPLED_TILE_HEIGHT cells
+# of loose fill settle to about 190 mm)
+COUPLED_ASPECT = 6.0
+COUPLED_TILE_HEIGHT = 128
+COUPLED_EXTRA_SETTLE = 0.2  # s: the taller fill falls farther
+
+
+def coupled_tile(n: int, device: str, cache, log, settle_time: float) -> dict:
+    return tile_for(n // 2, device, cache, log, settle_time + COUPLED_EXTRA_SETTLE, height=COUPLED_TILE_HEIGHT)
+
+
 def coupled_scene(n: int, tile: dict, gpu: bool):
     """The ground-collapse scene (its seed preset's physics: wet sand with liquid bridges, ISPH water,
-    drag and buoyancy, the outlet open at t = 0) on a scaled-up floor: the poured tile copied to about n / 2
-    grains (monodisperse, as the tile), an outlet slot of 30 % of the width across the depth at the centre,
-    pore water up to the top of the bed (the bed's measured porosity) and clear water above it to about
-    n / 2 water particles. Returns (scene, description)."""
+    drag and buoyancy, the outlet open at t = 0) on a scaled-up floor: the poured tile (:func:`coupled_tile`)
+    copied to about n / 2 grains (monodisperse, as the tile) on a floor 6 times as long as deep, as the
+    scene's box, an outlet slot of 30 % of the length across the depth at the centre, as the scene's, pore
+    water up to the top of the bed (the bed's measured porosity) and clear water above it to about n / 2
+    water particles. Returns (scene, description)."""
     from warp_sphdem.scene.config import from_dict
     from warp_sphdem.scene.config import to_dict
     from warp_sphdem.scene.loading import load_scene
     from warp_sphdem.scene.schema import Scene
 
-    pts, kx, ky = tile_packing(tile, n // 2)
+    pts, kx, ky = tile_packing(tile, n // 2, aspect=COUPLED_ASPECT)
     W = float(tile["width_m"])
     Lx, Ly = kx * W, ky * W
     hb = float(tile["bed_height_m"])
@@ -428,7 +442,7 @@ def coupled_scene(n: int, tile: dict, gpu: bool):
     sc = from_dict(Scene, base, src="bench")
     sc.regions[0].points = pts
     desc = (f"ground-collapse physics (seed preset), poured bed {hb * 1e3:.0f} mm deep ({kx} x {ky} tiles of "
-            f"{W * 1e3:.0f} mm), floor {Lx:.3f} x {Ly:.3f} m, outlet 30 % of the width across the depth, open at "
+            f"{W * 1e3:.0f} mm), floor {Lx:.3f} x {Ly:.3f} m, outlet 30 % of the length across the depth, open at "
             f"t = 0; pore water at porosity {eps:.3f} to the bed top, clear water {hw * 1e3:.0f} mm above")
     return sc, desc
 
@@ -559,7 +573,8 @@ class Bench:
             info = dict(packing="poured", packing_detail=(
                 f"random loose fill poured and settled in a walled {W * 1e3:.0f} mm tile "
                 f"({len(tile['points'])} grains, bed {tile['bed_height_m'] * 1e3:.1f} mm), {kx} x {ky} tiles"),
-                tile_solid_fraction=tile["solid_fraction"], tile_settle_max_speed=tile["settle_max_speed"])
+                tile_solid_fraction=tile["solid_fraction"], tile_settle_max_speed=tile["settle_max_speed"],
+                tile_settle_time_s=self.settle_time)
 
             def build():
                 return _sim(poured_scene(pts, (kx * W, ky * W), tile["bed_height_m"], cohesion, name), self.device)
@@ -598,10 +613,12 @@ class Bench:
             self.guarded(name, self._coupled_one, n, name)
 
     def _coupled_one(self, n, name):
-        tile = tile_for(n // 2, str(self.device), self.cache, self.say, self.settle_time)
+        tile = coupled_tile(n, str(self.device), self.cache, self.say, self.settle_time)
         sc, desc = coupled_scene(n, tile, self.gpu)
         row = self.measure(name, lambda: _sim(sc, self.device), profile=(n >= 1_000_000))
-        row.update(scene=desc, packing="poured")
+        row.update(scene=desc, packing="poured", tile_solid_fraction=tile["solid_fraction"],
+                   tile_settle_max_speed=tile["settle_max_speed"],
+                   tile_settle_time_s=self.settle_time + COUPLED_EXTRA_SETTLE)
         self.add(row)
 
     # -- the main job
@@ -966,7 +983,7 @@ def profile_target(kind: str, n: int, steps: int, device: str, cache, settle_tim
     elif kind == "isph":
         sim, packing = _sim(water_block_scene(n), dev), None
     else:
-        sc, _ = coupled_scene(n, tile_for(n // 2, device, cache, None, settle_time), dev.is_cuda)
+        sc, _ = coupled_scene(n, coupled_tile(n, device, cache, None, settle_time), dev.is_cuda)
         sim, packing = _sim(sc, dev), "poured"
     sim.advance(steps)
     sim.advance(steps)
