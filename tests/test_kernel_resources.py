@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 import warp as wp
 
-_HAS_MAXNREG = "cuda_max_registers" in inspect.signature(wp.kernel).parameters  # Warp >= 1.20
+# Warp >= 1.20 takes a per-kernel register cap
+_HAS_MAXNREG = "cuda_max_registers" in inspect.signature(wp.kernel).parameters
 
 _spec = importlib.util.spec_from_file_location(
     "kernel_resources", Path(__file__).resolve().parents[1] / "tools" / "kernel_resources.py")
