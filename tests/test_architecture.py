@@ -33,37 +33,12 @@ LAYERS = (
 )
 KERNELS = "warp_sphdem.kernels"
 
-# Breaches in files whose rewrite is under way elsewhere: (rule, path) -> reason, where rule is "module"
-# (lines), "function" (a function's lines) or "patch" (a test or tool setting a package module's attribute);
-# PENDING_CYCLES: import cycles, as sorted module tuples. Each entry is a strict xfail: it fails as soon as
-# the breach is gone, and the entry must then be removed.
-# The entries below are files rewritten on other branches of the same change; empty the lists once merged.
-_SPLIT = "split by role into modules under 400 lines"
-_SHORTEN = "functions over 80 lines to be split"
-_KEYS = "variants chosen by module globals become scene keys or constructor arguments"
-PENDING: dict = {
-    ("module", "kernels/solvers/cohesion.py"): _SPLIT,
-    ("module", "kernels/solvers/dem/contact.py"): _SPLIT,
-    ("module", "kernels/solvers/isph/ppe.py"): _SPLIT,
-    ("module", "kernels/solvers/pcg.py"): _SPLIT,
-    ("module", "warp_sphdem/solvers/dem.py"): _SPLIT,
-    ("module", "warp_sphdem/solvers/isph.py"): _SPLIT,
-    ("function", "warp_sphdem/runner.py"): _SHORTEN,
-    ("function", "warp_sphdem/solvers/dem.py"): _SHORTEN,
-    ("function", "warp_sphdem/solvers/isph.py"): _SHORTEN,
-    ("module", "tools/bench.py"): _SPLIT,
-    ("function", "tools/bench.py"): _SHORTEN,
-    ("function", "tools/cohesion_accuracy.py"): _SHORTEN,
-    ("patch", "tests/test_isph.py"): _KEYS,
-    ("patch", "tests/test_multigrid.py"): _KEYS,
-    ("patch", "tests/test_wet.py"): _KEYS,
-    ("patch", "tools/bench.py"): _KEYS,
-    ("patch", "tools/bench_isph.py"): _KEYS,
-    ("patch", "tools/multigrid_study.py"): _KEYS,
-}
-PENDING_CYCLES: dict = {
-    ("tools.bench", "tools.bench_isph"): "the two benchmark tools import each other",
-}
+# Known breaches: (rule, path) -> reason, where rule is "module" (lines), "function" (a function's lines) or
+# "patch" (a test or tool setting a package module's attribute); PENDING_CYCLES: import cycles, as sorted
+# module tuples. Each entry is a strict xfail: it fails as soon as the breach is gone, and the entry must
+# then be removed.
+PENDING: dict = {}
+PENDING_CYCLES: dict = {}
 
 
 def _module_name(path: Path) -> str:
