@@ -59,6 +59,13 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--field", default="vz")
     rd.add_argument("--slice", default=None, help="e.g. y=0.025 (a slab of one particle diameter)")
     rd.add_argument("--frames", default=None, help="e.g. 0,5,10 or 0:20:5 (default: 6 evenly spaced)")
+
+    v = sub.add_parser("validate", help="run validation cases against their references (validation/)")
+    v.add_argument("cases", nargs="*", metavar="CASE", help="case names (default: all)")
+    v.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: first CUDA device, else cpu)")
+    v.add_argument("--resolution", default=None,
+                   help="ci, coarse or seed for every case (default: each case's own, ci-sized on the CPU)")
+    v.add_argument("--out", default=None, help="results file (default validation/results-<device>.json here)")
     return p
 
 
@@ -129,6 +136,10 @@ def main(argv=None) -> int:
 
             return export_usd(args.run_dir, stride=args.stride, fields=args.fields, ascii=args.ascii,
                               color_by=args.color_by)
+        if args.command == "validate":
+            from warp_sphdem.validate import validate
+
+            return validate(args.cases, device=args.device, resolution=args.resolution, out=args.out)
         if args.command == "render":
             from warp_sphdem.io.render import render_run
 

@@ -21,14 +21,16 @@ MARTIN_MOYCE_A = 0.05715  # m, column width a of Martin & Moyce (1952)
 
 
 def load_martin_moyce(path=None) -> dict:
-    """The reference table: {"front": (T, Z) arrays, "height": (tau, H) arrays}."""
+    """The reference table: {"front": (T, Z) arrays, "height": (tau, H) arrays}. By default the copy that
+    ships with the package (``warp_sphdem/metrics/data/martin_moyce_1952_dam_break.txt``, its source in
+    the file's header)."""
     if path is None:
-        here = Path(__file__).resolve()
-        cands = [p / "shared" / "reference" / "martin_moyce_1952_dam_break.txt" for p in here.parents]
-        cands.append(Path("/work/shared/reference/martin_moyce_1952_dam_break.txt"))
-        path = next((c for c in cands if c.exists()), cands[-1])
+        from importlib import resources
+
+        path = resources.files("warp_sphdem.metrics").joinpath("data", "martin_moyce_1952_dam_break.txt")
+    text = Path(path).read_text() if isinstance(path, (str, Path)) else path.read_text()
     blocks, cur = {}, None
-    for line in Path(path).read_text().splitlines():
+    for line in text.splitlines():
         s = line.strip()
         if s.startswith("# [front]"):
             cur = blocks.setdefault("front", [])
