@@ -15,8 +15,7 @@ CI_CASES = ["dam-break", "hydrostatic", "restitution", "slope", "dry-repose", "w
             "settling-grain", "dry-discharge", "wet-discharge"]
 # checks that fail today, as validation/README.md reports them: each must keep failing until it is fixed
 # (then it leaves this list and the README's table changes with it)
-KNOWN_FAILURES = {("dry-repose", "angle_of_repose_deg (surface fit)"),
-                  ("bridge-force", "per-call solve: max relative error")}
+KNOWN_FAILURES = {("dry-repose", "angle_of_repose_deg (surface fit)")}
 
 
 def test_every_case_folder_is_complete():

@@ -206,13 +206,16 @@ def run_case(mod, resolution: str, device: str) -> CaseResult:
 
 
 def _commit() -> str | None:
+    """The source checkout's commit (None for an installed package)."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "pyproject.toml").is_file() or not (root / "validation").is_dir():
+        return None
     try:
-        root = Path(__file__).resolve().parents[1]
         out = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
                              text=True, timeout=5)
-        return out.stdout.strip() or None if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
         return None
+    return (out.stdout.strip() or None) if out.returncode == 0 else None
 
 
 def _print_case(r: CaseResult):

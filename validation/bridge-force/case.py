@@ -4,7 +4,7 @@ from (``bridge_force_solved``) against an independent float64 solution of the to
 Thornton & Adams (1993), and at vanishing volume against the small-bridge limit 2 pi R* gamma cos(theta).
 
 The reference solves the toroidal equations for unequal spheres in their published two-angle form (axial and
-radial closure of the meridian circle, volume by the closed-form integral of pi y^2 dx over the arc,
+radial closure of the meridian circle, volume by Gauss-Legendre quadrature of pi y^2 dx over the arc,
 spherical caps subtracted) by nested bisection in float64 numpy, with no code shared with the device path
 (which uses the anti-homologous closed form for b2, Gauss quadrature and a fixed secant count in float32).
 """
@@ -63,16 +63,23 @@ def reference_geometry(b1, r1, r2, s, th):
     return b2, r, xc, yc
 
 
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(64)
+
+
 def reference_volume(b1, r1, r2, s, th):
+    """Bridge volume: pi int y^2 dx along the meridian arc, y = yc - r cos p, dx = r cos p dp for p from
+    p1 = b1 + th - pi/2 to p2 = pi/2 - b2 - th, minus the two spherical caps. The integral is taken by
+    64-point Gauss-Legendre quadrature (exact to round-off for this smooth integrand): its closed-form
+    antiderivative is a difference of terms of order r^3, which loses every digit where the meniscus is
+    nearly flat (b1 + b2 + 2 th -> pi, r -> infinity)."""
     b2, r, xc, yc = reference_geometry(b1, r1, r2, s, th)
     p1, p2 = b1 + th - np.pi / 2, np.pi / 2 - b2 - th
-
-    def prim(p):  # int (yc - r cos p)^2 r cos p dp
-        sp = np.sin(p)
-        return r * (yc ** 2 * sp - yc * r * (p + sp * np.cos(p)) + r * r * (sp - sp ** 3 / 3))
-
+    half, mid = 0.5 * (p2 - p1), 0.5 * (p2 + p1)
+    p = mid[..., None] + half[..., None] * _GL_X
+    rr, yy = np.asarray(r)[..., None], np.asarray(yc)[..., None]
+    integral = half * np.sum(_GL_W * (yy - rr * np.cos(p)) ** 2 * rr * np.cos(p), axis=-1)
     cap = lambda R, b: np.pi * R ** 3 * (1 - np.cos(b)) ** 2 * (2 + np.cos(b)) / 3
-    return np.pi * (prim(p2) - prim(p1)) - cap(r1, b1) - cap(r2, b2)
+    return np.pi * integral - cap(r1, b1) - cap(r2, b2)
 
 
 def reference_force(r1, r2, s, volume, th, gamma):
