@@ -4,6 +4,7 @@ a validation case from an empty folder."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,10 +13,17 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_wheel_runs_dam_break_and_validate_from_an_empty_folder(tmp_path):
-    wheels, site, work = tmp_path / "wheels", tmp_path / "site", tmp_path / "empty"
+    src, wheels, site, work = tmp_path / "src", tmp_path / "wheels", tmp_path / "site", tmp_path / "empty"
     work.mkdir()
+    # the wheel is built from a copy of what pyproject.toml packages: no build/ folder left in the tree, and
+    # none of its stale files in the wheel
+    skip = shutil.ignore_patterns("__pycache__", "*.egg-info", "build", "results-*.json")
+    for name in ("warp_sphdem", "kernels", "scenes", "validation"):
+        shutil.copytree(ROOT / name, src / name, ignore=skip)
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    r = subprocess.run(pip + ["wheel", str(ROOT), "--no-deps", "-w", str(wheels)], capture_output=True, text=True,
+    r = subprocess.run(pip + ["wheel", str(src), "--no-deps", "-w", str(wheels)], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, r.stderr
     (whl,) = wheels.glob("warp_sphdem-*.whl")
