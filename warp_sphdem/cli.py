@@ -63,6 +63,12 @@ def build_parser() -> argparse.ArgumentParser:
     from warp_sphdem.benchmark import add_arguments as _bench_arguments
 
     _bench_arguments(sub.add_parser("bench", help="time the step on this device; writes bench/results/<card>.json"))
+    v = sub.add_parser("validate", help="run validation cases against their references (validation/)")
+    v.add_argument("cases", nargs="*", metavar="CASE", help="case names (default: all)")
+    v.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: first CUDA device, else cpu)")
+    v.add_argument("--resolution", default=None,
+                   help="ci, coarse or seed for every case (default: each case's own, ci-sized on the CPU)")
+    v.add_argument("--out", default=None, help="results file (default validation/results-<device>.json here)")
     return p
 
 
@@ -138,6 +144,10 @@ def main(argv=None) -> int:
             from warp_sphdem.benchmark import run_bench
 
             return run_bench(args)
+        if args.command == "validate":
+            from warp_sphdem.validate import validate
+
+            return validate(args.cases, device=args.device, resolution=args.resolution, out=args.out)
         if args.command == "render":
             from warp_sphdem.io.render import render_run
 
