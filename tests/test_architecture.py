@@ -28,6 +28,8 @@ LAYERS = (
     ("simulation", ("warp_sphdem.simulation",)),
     ("io", ("warp_sphdem.io", "warp_sphdem.metrics")),
     ("runner", ("warp_sphdem.runner",)),
+    # what the CLI runs beside a scene: benchmarks and the validation suite (they drive runs)
+    ("tasks", ("warp_sphdem.benchmark", "warp_sphdem.bench", "warp_sphdem.validate", "warp_sphdem.validation_cases")),
     ("cli", ("warp_sphdem.cli", "warp_sphdem.__main__")),
     ("api", ("warp_sphdem",)),
 )
