@@ -257,9 +257,7 @@ def validate(cases=None, device: str | None = None, resolution: str | None = Non
     path = Path(out) if out else Path("validation") / f"results-{label}.json"
     import warp as wp
 
-    from warp_sphdem.cli import quiet_warp
-
-    quiet_warp()
+    wp.config.log_level = getattr(wp, "LOG_WARNING", 30)  # no start-up banner or module-load lines
     results = []
     for m, res in plan:
         r = run_case(m, res, dev)
