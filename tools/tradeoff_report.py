@@ -21,6 +21,20 @@ def markdown(doc: dict, quantity_names: dict) -> str:
              "(1952). `~` marks an error below the noise floor (the spread between fills): not resolved. **Bold**:",
              "the recommended setting (the cheapest within the noise floor of the finest, no unconverged PPE step,",
              "no near-full list); `*`: on the Pareto front. Cost: steady-state wall seconds per simulated second.", ""]
+    lines += ["## Recommended settings", "",
+              "| case | knob | device, resolution | recommended | its cost | finest setting's cost | error |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for key, run in sorted(doc.get("runs", {}).items()):
+        rec = next((s for s in run["settings"] if s["recommended"]), None)
+        fin = run["settings"][0]
+        if rec is None:
+            continue
+        c = f"{rec['cost_wall_s_per_sim_s']:.3g}" if rec["cost_wall_s_per_sim_s"] else "-"
+        cf = f"{fin['cost_wall_s_per_sim_s']:.3g}" if fin["cost_wall_s_per_sim_s"] else "-"
+        e = f"{rec['error']:.2g}" if rec["error"] is not None else "-"
+        lines.append(f"| {run['case']} | {run['knob']} | {run['device_name']}, `{run['resolution']}` | "
+                     f"{rec['label']} | {c} | {cf} | {e} |")
+    lines.append("")
     for key, run in sorted(doc.get("runs", {}).items()):
         lines += [f"## {run['case']} / {run['knob']} ({run['device_name']}, resolution `{run['resolution']}`, "
                   f"{run['fills']} fills, Warp {run['warp_version']}, commit {run['commit']}, {run['date']})", ""]
@@ -39,7 +53,8 @@ def markdown(doc: dict, quantity_names: dict) -> str:
             lab = s["label"] + (" *" if s["pareto"] else "")
             if s["recommended"]:
                 lab = f"**{lab}**"
-            cost = f"{s['cost_wall_s_per_sim_s']:.3g}" if s["cost_wall_s_per_sim_s"] else "-"
+            cost = (f"{s['cost_wall_s_per_sim_s']:.3g} ±{s.get('cost_spread', 0):.2g}"
+                    if s["cost_wall_s_per_sim_s"] else "-")
             err = f"{s['error']:.3g}" if s["error"] is not None else "-"
             fl = "; ".join(s["flags"] + s["status"]) or ""
             lines.append(f"| {lab} | {cost} | {s['setup_s'] or 0:.2f} | {s['first_frame_s'] or 0:.2f} | {err} | "
