@@ -8,7 +8,7 @@ import h5py
 import pytest
 
 from warp_sphdem.cli import main
-from warp_sphdem.runner import LIST_FILL_WARN, RunWatch
+from warp_sphdem.run_watch import LIST_FILL_WARN, RunWatch
 
 
 def run_cli(tmp_path, scene, *args, name="run"):
