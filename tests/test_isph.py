@@ -286,8 +286,8 @@ DAM_BREAK_TEST_RATIO = 12  # a/d of the test: the finest the CPU test budget aff
 
 @pytest.fixture(scope="module")
 def dam_break_ci():
-    """Martin & Moyce (1952) dam break at a/d = 12, slab 4 particles thick, as ``tools/dam_break_convergence.py``
-    runs it (a/d = 8, 12, 16 there -> docs/dam_break.json), run once for the tests below."""
+    """Martin & Moyce (1952) dam break at a/d = 12, slab 4 particles thick (the validation
+    case dam-break runs a/d = 8 and 16), run once for the tests below."""
     from warp_sphdem.metrics.sph import MARTIN_MOYCE_A
     from warp_sphdem.metrics.sph import DamBreak
 
@@ -308,8 +308,8 @@ def test_dam_break_front_ci(dam_break_ci):
 
 
 def test_dam_break_volume_ci(dam_break_ci):
-    # total volume from particle density within 1 % over the run (measured 0.77 % at a/d = 12,
-    # 1.7 % at 8, 0.23 % at 16: docs/dam_break.json)
+    # total volume from particle density within 1 % over the run (the corrector is not pairwise
+    # conservative, so the particle-density volume drifts a little)
     sim, r = dam_break_ci
     assert r["volume_drift_rel"] < 0.01
 

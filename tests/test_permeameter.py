@@ -1,10 +1,9 @@
 """Permeameter (scenes/permeameter.toml): Ergun (1952) as the reference, the resistance the water feels in a
 fixed packed bed, and the ``permeameter`` metric's contract. CPU device, small particle counts.
 
-The flux-versus-gradient comparison of the whole scene (tools/permeameter_study.py, coarse preset, ~75 s) is
-not asserted here: with the extrapolated wall pressure it is within 10 % of Ergun in the Darcy-like bed
-(nu = 2.1e-5: -0.1 / -3.5 %) but not at the inertial head (-15 / -7 %), and the coarse preset is the cheapest
-that has a bed interior (see the scene header); the closure tested below is not the cause.
+The flux-versus-gradient comparison of the whole scene against Ergun is the validation case
+``permeameter`` (validation/permeameter/, coarse preset, which is the cheapest with a bed interior: see the
+scene header); the tests here check the closure and the metric at sizes the suite affords.
 """
 
 import math

@@ -21,7 +21,7 @@ is a 6-point Gauss-Legendre sum (:func:`toroidal_bridge`), and V(b1) = V takes a
 steps in ln b1 (:func:`filling_angle_solve`). Conventions: SI units, radians, float32; a gap < 0 (overlap)
 counts as s = 0 (the bridge of touching spheres); bridges past the pendular range are held at the
 half-filling angle ``BETA_MAX`` on the smaller sphere (the force saturates); the model only attracts (a
-predicted push, from a convex bridge, is 0). Accuracy: tools/cohesion_accuracy.py.
+predicted push, from a convex bridge, is 0). Accuracy: validation/bridge-force/.
 """
 
 import warp as wp

@@ -17,7 +17,7 @@ function; the capped branch (V >= V(BETA_MAX, s): the force of b1 = BETA_MAX, as
 returns) comes from its own smooth tables over (s/R1, r): ln V(BETA_MAX, s) and F(BETA_MAX, s). Outside
 the table (v or r beyond it, theta > TABLE_THETA_MAX) the per-call solve runs. Why a table: the per-call
 solve (a dozen toroid evaluations, each with its trigonometry) would otherwise run for every separated
-bridged pair every step. Accuracy: tools/cohesion_accuracy.py.
+bridged pair every step. Accuracy: validation/bridge-force/.
 """
 
 import warp as wp

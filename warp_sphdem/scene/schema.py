@@ -120,7 +120,7 @@ class Soil:
     friction: float = F(0.57, lo=0.0, hi=10.0, doc="Coulomb friction coefficient mu (eq. 25)")
     rolling_friction: float = F(0.9, lo=0.0, hi=5.0, doc="Fukumoto rolling coefficient lambda (eq. 28)")
     kappa: float = F(7.0, lo=0.0, hi=1e4, doc="cohesion conversion factor kappa (eq. 29); 7 is the paper's section 4.2 "
-                     "calibration repeated with this code (docs/kappa_calibration.json), Table 1's 15 that of the paper's own "
+                     "calibration repeated with this code (validation/wet-column/ at seed), Table 1's 15 that of the paper's own "
                      "implementation")
     kappa_reference_diameter: float = F(0.0, lo=0.0, hi=10.0, unit="m",
                                         doc="0: kappa as given. > 0: kappa holds at this grain diameter and the "
@@ -173,7 +173,7 @@ class Soil:
 
 @dataclass
 class Supply:
-    """Groundwater supply (``warp_sphdem/supply.py``): water that left through the outlet re-enters, up to
+    """Groundwater supply (``warp_sphdem/solvers/supply.py``): water that left through the outlet re-enters, up to
     the water table ``level``. ``region = "walls"``: in strips of ``width`` along ``walls``, as the aquifer
     behind the wall would refill them (a constant head there). ``region = "box"``: over the box's whole
     footprint, the groundwater rising from below (rising at ``rise`` m/s in each on-window), as in the
@@ -242,7 +242,7 @@ class Water:
                                    "exceeds it stops and names the count it needed")
     ppe_preconditioner: str = F("auto", choices=("auto", "multigrid", "jacobi"),
                                 doc="CG preconditioner of the PPE: 'multigrid' one aggregation cycle over the "
-                                    "neighbour grid's cells (warp_sphdem/multigrid.py), 'jacobi' the diagonal, "
+                                    "neighbour grid's cells (warp_sphdem/solvers/multigrid.py), 'jacobi' the diagonal, "
                                     "'auto' multigrid from 300,000 water particles on a GPU and 4,000 on the CPU; the same "
                                     "tolerance, so the same accuracy, at a different cost")
     free_surface_threshold: float = F(0.95, lo=0.5, hi=1.0,
@@ -252,7 +252,7 @@ class Water:
                                             "1999); false: plain eq. 13")
     wall_pressure: str = F("mirror", choices=("mirror", "extrapolated"),
                            doc="wall/dummy particle pressure: 'mirror' P_i + hydrostatic/Neumann offset per pair; "
-                               "'extrapolated' Adami, Hu & Adams 2012 eq. 27 (warp_sphdem/isph.py)")
+                               "'extrapolated' Adami, Hu & Adams 2012 eq. 27 (warp_sphdem/solvers/isph.py)")
     surface_tension: float = F(0.0728, lo=0.0, hi=10.0, unit="N/m")
     supply: Supply = field(default_factory=Supply)
 

@@ -120,7 +120,7 @@ class CouplingSolver(Solver):
         # then at rest density: the kernel sum of the porous lattice (spacing d / eps^(1/3), kernel of d)
         # reads a few % above eps rho_f, more next to walls, which eq. 19's relaxation would push out through
         # the water table as spurious seepage. Only an excess is removed (a cut support at the free surface
-        # or the open outlet reads low, as in kernels.ppe.density_error); a few Jacobi passes, since the sum
+        # or the open outlet reads low, as in kernels.solvers.isph.ppe.density_error); a few Jacobi passes, since the sum
         # depends on the neighbours' masses.
         rho_f = float(sc.water.density)
         for _ in range(3):
