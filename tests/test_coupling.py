@@ -289,21 +289,18 @@ def test_stray_water_is_not_flung_by_the_grains_around_it():
 
 def test_fused_list_test_steps_exactly_as_the_separate_one():
     """The DEM sub-steps after the first take their Verlet-list test from the integrator
-    (kernels.dem_integrate) instead of a separate pass: the same positions, so bitwise the same
+    (kernels.solvers.dem.integrate) instead of a separate pass: the same positions, so bitwise the same
     trajectory and the same rebuilds, also while grains leave through the opening and are retired."""
-    from warp_sphdem.solvers.dem import DemSolver
     from warp_sphdem.scene.loading import load_scene
 
     def run(force_full: bool):
-        orig = DemSolver.step
-        if force_full:
-            DemSolver.step = lambda self, dt, full_check=True: orig(self, dt, True)
-        try:
-            sim = Simulation(load_scene("ground-collapse", resolution="ci").scene, "cpu", log=lambda m: None)
-            assert sim.substeps > 1
-            sim.advance(12)
-        finally:
-            DemSolver.step = orig
+        sim = Simulation(load_scene("ground-collapse", resolution="ci").scene, "cpu", log=lambda m: None)
+        assert sim.substeps > 1
+        if force_full:  # this solver's sub-steps each run the separate displacement pass
+            dem = sim.solvers["soil"]
+            step = dem.step
+            dem.step = lambda dt, full_check=True: step(dt, True)
+        sim.advance(12)
         soil = sim.phases["soil"]
         return soil.x.numpy().copy(), soil.active.numpy().copy(), sim.solvers["soil"].rebuilds
 

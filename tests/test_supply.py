@@ -1,4 +1,4 @@
-"""Groundwater supply along side walls (water.supply, warp_sphdem/supply.py): water that left through the
+"""Groundwater supply along side walls (water.supply, warp_sphdem/solvers/supply.py): water that left through the
 outlet comes back in strips along the walls up to the supply level, on its schedule, and only where the
 water has drained; a scene without it builds nothing of it."""
 

@@ -29,7 +29,7 @@ REL_TOLERANCE = 1e-3
 LIMIT_TOLERANCE = 0.02
 MODEL = "Lian, Thornton & Adams (1993), J. Colloid Interface Sci. 161:138-147, toroidal bridge, float64"
 
-BETA_MAX = np.pi / 3.0  # same cap as kernels.cohesion.BETA_MAX
+BETA_MAX = np.pi / 3.0  # same cap as kernels.solvers.cohesion.BETA_MAX
 
 
 def _bisect(f, lo, hi, n=100):
