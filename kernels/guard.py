@@ -95,8 +95,8 @@ def retire_and_check(
     # retire: through the floor opening (centre below the floor plane), or fully past an open face. The
     # floor is a plane of no thickness that no particle reaches below except through the opening, so the
     # opening's footprint is widened by the margin: a grain leaving at its edge has no floor contact and
-    # can be pushed sideways under the floor by the grains after it; with the bare footprint it was never
-    # retired, fell, and tripped the outside guard (the seed coupled run at 0.68 s, issue 6)
+    # can be pushed sideways under the floor by the grains after it; with the bare footprint such a grain
+    # is never retired, falls, and trips the outside guard
     gone = False
     passing = b.outlet_open[0] != 0  # open, or shutting in this step
     if (xi[2] < b.lo[2] and passing and in_outlet_footprint(b, xi, r + b.margin)) or \
