@@ -155,6 +155,12 @@ def test_readme_docs_and_notes_carry_no_development_history():
     notes = ROOT / "bench" / "NOTES.md"
     if notes.exists():
         pages.append((notes, notes.read_text()))
+    # and every source, test, scene, tool and validation file: comments say why, not when
+    for folder in ("warp_sphdem", "kernels", "scenes", "tests", "tools", "validation", "bench", ".ci"):
+        for f in sorted((ROOT / folder).rglob("*")):
+            if f.is_file() and f.suffix in (".py", ".toml", ".md", ".json", ".txt", ".sh", "") and f != Path(__file__):
+                pages.append((f, f.read_text(errors="replace")))
+    pages.append((ROOT / "pyproject.toml", (ROOT / "pyproject.toml").read_text()))
     for path, text in pages:
         if path.name in ALWAYS_KEPT:
             continue
