@@ -1,14 +1,20 @@
 """``warp-sphdem bench``: the results file's format, the poured packing, the Nsight Compute parser."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from warp_sphdem import benchmark as bm
+from warp_sphdem.bench.ncu import ncu_summary, parse_ncu_csv
+from warp_sphdem.bench.results import merge_results
+from warp_sphdem.bench.scenes import D, loose_random, tile_packing
+from warp_sphdem.bench.timing import kernel_label, kernel_module_map
 from warp_sphdem.cli import main
 
-D = bm.D
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_bench_dem_on_the_cpu_writes_the_results_file(tmp_path):
@@ -44,7 +50,7 @@ def test_bench_bad_group_is_refused_with_exit_2(tmp_path, capsys):
 
 
 def test_loose_random_placement_has_no_overlaps_and_stays_in_the_box():
-    pts = bm.loose_random(8, 8, 12, D, np.random.default_rng(3))
+    pts = loose_random(8, 8, 12, D, np.random.default_rng(3))
     assert 0.15 < len(pts) * np.pi / 6 * D ** 3 / (8 * 8 * 12 * D ** 3) < 0.4
     dist = np.sqrt(((pts[:, None, :] - pts[None, :, :]) ** 2).sum(-1))
     np.fill_diagonal(dist, np.inf)
@@ -53,9 +59,9 @@ def test_loose_random_placement_has_no_overlaps_and_stays_in_the_box():
 
 
 def test_tiled_copies_do_not_overlap_across_their_faces():
-    pts = bm.loose_random(5, 5, 6, D, np.random.default_rng(4))
+    pts = loose_random(5, 5, 6, D, np.random.default_rng(4))
     tile = {"points": pts, "width_m": 5 * D}
-    tiled, kx, ky = bm.tile_packing(tile, 4 * len(pts))
+    tiled, kx, ky = tile_packing(tile, 4 * len(pts))
     assert (kx, ky) == (2, 2) and len(tiled) == 4 * len(pts)
     dist = np.sqrt(((tiled[:, None, :] - tiled[None, :, :]) ** 2).sum(-1))
     np.fill_diagonal(dist, np.inf)
@@ -75,24 +81,44 @@ NCU_CSV = '''==PROF== Connected to process 123
 
 
 def test_ncu_csv_per_kernel_bytes_time_and_roofline():
-    k = bm.parse_ncu_csv(NCU_CSV)
+    k = parse_ncu_csv(NCU_CSV)
     contact = k["contact_forces_kernel__locals__contact_forces"]
     assert contact["launches"] == 2 and contact["time_s"] == pytest.approx(2e-6)
     assert contact["dram_read_bytes"] == 2e6 and contact["dram_write_bytes"] == 1e6
     integ = k["integrate"]
     assert integ["dram_read_bytes"] == pytest.approx(5e5) and integ["time_s"] == pytest.approx(2e-6)
-    s = bm.ncu_summary(k, copy_bw=3e12, steps=2)
+    s = ncu_summary(k, copy_bw=3e12, steps=2)
     # contact: 3 MB in 2 us = 1.5 TB/s, half of 3 TB/s; integrate: 1 MB in 2 us
     assert s["ncu_kernels"]["contact_forces_kernel__locals__contact_forces"]["roofline_fraction"] == pytest.approx(0.5)
     assert s["ncu_kernels"]["integrate"]["roofline_fraction"] == pytest.approx(1e6 / 2e-6 / 3e12)
     assert s["ncu_roofline_fraction"] == pytest.approx(4e6 / 4e-6 / 3e12)
     assert s["ncu_kernels"]["integrate"]["ms_per_step"] == pytest.approx(1e-3)
-    assert bm.parse_ncu_csv("==PROF== no kernels were profiled") == {}
+    assert parse_ncu_csv("==PROF== no kernels were profiled") == {}
 
 
 def test_kernel_names_map_to_their_modules():
-    assert bm.kernel_label("integrate_1592d51a_cuda_kernel_forward") == "integrate"
-    assert bm.kernel_label("contact_forces_kernel__locals__contact_forces_28a6f4c7_cuda_kernel_forward") == \
+    assert kernel_label("integrate_1592d51a_cuda_kernel_forward") == "integrate"
+    assert kernel_label("contact_forces_kernel__locals__contact_forces_28a6f4c7_cuda_kernel_forward") == \
         "contact_forces_kernel__locals__contact_forces"
-    mods = bm._kernel_module_map()
+    mods = kernel_module_map()
     assert mods["integrate"] == "solvers.dem.integrate" and mods["retire_and_check"] == "guard"
+
+
+def _results(path, rows):
+    path.write_text(json.dumps(dict(device="cpu", device_name="cpu", date="d", results=rows)))
+    return path
+
+
+def test_merge_keeps_every_name_and_the_later_row(tmp_path):
+    a = _results(tmp_path / "a.json", [dict(name="x", v=1), dict(name="y", v=1)])
+    b = _results(tmp_path / "b.json", [dict(name="y", v=2), dict(name="z", v=2)])
+    out = tmp_path / "out" / "cpu.json"
+    r = subprocess.run([sys.executable, "-m", "warp_sphdem.bench", "--merge", str(a), str(b), "-o", str(out)],
+                       capture_output=True, text=True, cwd=str(ROOT), timeout=120)
+    assert r.returncode == 0, r.stderr
+    rows = {x["name"]: x["v"] for x in json.loads(out.read_text())["results"]}
+    assert rows == {"x": 1, "y": 2, "z": 2}
+    other = tmp_path / "gpu.json"
+    other.write_text(json.dumps(dict(device_name="GPU", results=[])))
+    with pytest.raises(ValueError):
+        merge_results([a, other], tmp_path / "bad.json")

@@ -177,18 +177,38 @@ _LOADERS = ("spec_from_file_location", "run_path", "SourceFileLoader", "sys.path
             "import_module")
 
 
+def _docstrings(tree: ast.AST) -> set:
+    """The docstring nodes of a module and of its classes and functions."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
+                    and isinstance(first.value.value, str):
+                out.add(first.value)
+    return out
+
+
+def _names_tools(tree: ast.AST) -> bool:
+    """A string of the code (not a docstring) is ``tools`` or a path through tools/."""
+    docs = _docstrings(tree)
+    return any(isinstance(n, ast.Constant) and isinstance(n.value, str) and n not in docs
+               and (n.value == "tools" or re.search(r"\btools/", n.value)) for n in ast.walk(tree))
+
+
 def _imports_tools(path: Path) -> list[str]:
     """Import statements of ``path`` that reach into tools/: ``import tools...``/``from tools...``, or a
-    loader (importlib, runpy, sys.path) in a file that names a tools/ path."""
+    loader (importlib, runpy, sys.path) in a file whose code names a tools/ path (docstrings, which only
+    speak of a tool, do not count)."""
     text = path.read_text()
+    tree = ast.parse(text)
     found = []
-    for node in ast.walk(ast.parse(text)):
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found += [f"import {a.name}" for a in node.names if a.name.split(".")[0] == "tools"]
         elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "tools":
             found.append(f"from {node.module} import ...")
-    names_tools = re.search(r"""["']tools["']|["'][^"'\n]*\btools/""", text)
-    if names_tools:
+    if _names_tools(tree):
         for k, line in enumerate(text.splitlines(), 1):
             if any(tok in line for tok in _LOADERS) and not line.lstrip().startswith("#"):
                 found.append(f"line {k}: {line.strip()}")
@@ -214,4 +234,11 @@ def test_the_tools_import_scan_sees_an_import(tmp_path):
     b.write_text("import importlib.util\nspec = importlib.util.spec_from_file_location('k', ROOT / 'tools' / 'k.py')\n")
     c = tmp_path / "c.py"
     c.write_text("import json\n# tools/bench.py writes bench/results/\n")
+    # a docstring that speaks of a tool beside an import of a package module by name is no import of tools/
+    d = tmp_path / "d.py"
+    d.write_text('def f(name):\n    """Used by ``tools/bench.py``."""\n    import importlib\n'
+                 '    return importlib.import_module(name)\n')
+    e = tmp_path / "e.py"
+    e.write_text("import importlib, sys\nsys.path.insert(0, f'{ROOT}/tools/')\nm = importlib.import_module('k')\n")
     assert _imports_tools(a) and _imports_tools(b) and not _imports_tools(c)
+    assert not _imports_tools(d) and _imports_tools(e)

@@ -1,19 +1,15 @@
-"""tools/kernel_resources.py reads registers and spill frames from an ahead-of-time cubin (no GPU needed)."""
+"""The kernel resources (``warp_sphdem.bench.resources``, the table of tools/kernel_resources.py): registers
+and spill frames from an ahead-of-time cubin (no GPU needed), occupancy from the SM limits."""
 
-import importlib.util
 import inspect
-from pathlib import Path
 
 import pytest
 import warp as wp
 
+from warp_sphdem.bench import resources as kr
+
 # Warp >= 1.20 takes a per-kernel register cap
 _HAS_MAXNREG = "cuda_max_registers" in inspect.signature(wp.kernel).parameters
-
-_spec = importlib.util.spec_from_file_location(
-    "kernel_resources", Path(__file__).resolve().parents[1] / "tools" / "kernel_resources.py")
-kr = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(kr)
 
 
 @wp.kernel(module="unique")
@@ -88,3 +84,9 @@ def test_occupancy_from_the_sm_limits():
     assert kr.occupancy(183, 0, 256)["blocks_per_sm"] == 1
     assert kr.occupancy(64, 0, 256)["occupancy"] == 0.5
     assert kr.occupancy(32, 100_000, 256)["blocks_per_sm"] == 2  # shared memory bound
+
+
+def test_short_kernel_names():
+    assert kr.short_name("integrate_1592d51a_cuda_kernel_forward") == "integrate"
+    assert kr.short_name("contact_forces_kernel__locals__contact_forces_28a6f4c7_cuda_kernel_forward") == \
+        "contact_forces"

@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--slice", default=None, help="e.g. y=0.025 (a slab of one particle diameter)")
     rd.add_argument("--frames", default=None, help="e.g. 0,5,10 or 0:20:5 (default: 6 evenly spaced)")
 
-    from warp_sphdem.benchmark import add_arguments as _bench_arguments
+    from warp_sphdem.bench.cli import add_arguments as _bench_arguments
 
     _bench_arguments(sub.add_parser("bench", help="time the step on this device; writes bench/results/<card>.json"))
     v = sub.add_parser("validate", help="run validation cases against their references (validation/)")
@@ -141,7 +141,7 @@ def main(argv=None) -> int:
                               color_by=args.color_by)
         if args.command == "bench":
             quiet_warp()
-            from warp_sphdem.benchmark import run_bench
+            from warp_sphdem.bench.cli import run_bench
 
             return run_bench(args)
         if args.command == "validate":
