@@ -106,12 +106,16 @@ def main_inprocess(bench, scene, resolution, end_time):
         per_frame = max(1, int(round(sc.time.output_interval / sim.dt)))
         out_s, steps_wall = outputs.wall_s, sum(w for w, _ in step_times)
         n = sum(sim.particle_counts().values())
+        st = _steady(sim, step_times, per_frame, out_s)
         row = dict(name=name, scene=scene, resolution=resolution, particles=int(n),
                    particle_counts=sim.particle_counts(), dt=sim.dt, dem_substeps=sim.substeps,
                    end_time_s=sc.time.end, steps=sim.step_count, frames=outputs.frames.count,
+                   particle_steps_per_s=st["particle_steps_per_s"],
                    bytes_per_particle=sim.device_bytes() / max(n, 1),
+                   wall_s_per_sim_s=st["wall_s_per_sim_s"],
+                   wall_s_per_sim_s_with_outputs=st["wall_s_per_sim_s_with_outputs"],
                    load_scene_s=t_load, setup_s=t_sim, metrics_setup_s=outputs.setup_s,
-                   **_steady(sim, step_times, per_frame, out_s),
+                   first_frame_interval_s=st["first_frame_interval_s"], compile_capture_s=st["compile_capture_s"],
                    steps_wall_s=steps_wall, output_wall_s=out_s,
                    output_s_per_frame=out_s / max(outputs.frames.count, 1), checkpoint_s=ck,
                    frames_h5_bytes=(tmp / "frames.h5").stat().st_size,
