@@ -106,12 +106,9 @@ def quantities(case: str, metrics: dict, t_end: float) -> dict:
     q = {}
     if case == "dam-break":
         q["front_rms_error"] = metrics.get("front_rms_error")
-        a = metrics.get("column_width_m", 1.0)
-        g = 9.81
-        front = metrics.get("front", [])
-        # T = t sqrt(2 g / a): the front at T = 2 and 3, in column widths
+        front = metrics.get("front", [])  # [T, Z]: T = t sqrt(2 g / a), Z = front / a
         for T in (2, 3):
-            q[f"front_T{T}"] = _at(front, T / math.sqrt(2 * g / a)) if front else float("nan")
+            q[f"front_T{T}"] = _at(front, T) if front else float("nan")
         return q
     ds = metrics.get("discharged_soil_kg") or metrics.get("discharge", [])
     q["soil_0.5"] = _at(ds, 0.5)

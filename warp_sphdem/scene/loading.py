@@ -28,7 +28,7 @@ def _scene_dir() -> Path:
     try:
         return Path(str(resources.files("warp_sphdem.scene_files")))
     except ModuleNotFoundError:  # a source checkout imported without installing: scenes/ beside the package
-        return Path(__file__).resolve().parents[1] / "scenes"
+        return Path(__file__).resolve().parents[2] / "scenes"
 
 
 def builtin_scene_names() -> list[str]:

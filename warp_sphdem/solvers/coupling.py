@@ -135,13 +135,13 @@ class CouplingSolver(Solver):
     # ---- time step ------------------------------------------------------------------------------------
     def _rates(self):
         """Relaxation rates (1/s) of v_r by the linear Ergun drag at the porosity floor, smallest grain: the
-        water's and a grain's (evaluated on the CPU whatever the device, so every device steps alike)."""
+        water's and a grain's (the device's law, in float64 on the run's device)."""
         sc = self.scene
         e = self.eps_min
         a_s, _ = ergun_per_solid(e, nu=sc.water.kinematic_viscosity, d=self.d_min, alpha_c=sc.coupling.ergun_alpha,
-                                 beta_c=sc.coupling.ergun_beta)
+                                 beta_c=sc.coupling.ergun_beta, device=self.device)
         k = (1.0 - e) * float(a_s) * e  # linear Ergun K (1/s)
-        c_r = float(inertial_coefficient(e))
+        c_r = float(inertial_coefficient(e, device=self.device))
         fluid = e * k / c_r
         grain = sc.water.density * e * k / ((1.0 - e) * sc.soil.density)
         return fluid, grain
