@@ -129,3 +129,11 @@ def test_override_parsing_and_merge():
     assert parse_override("a=[1, 2]") == {"a": [1, 2]}
     assert parse_override("a=word") == {"a": "word"}
     assert deep_merge({"a": {"b": 1, "c": 2}}, {"a": {"b": 5}}) == {"a": {"b": 5, "c": 2}}
+
+
+def test_a_source_checkout_finds_its_built_in_scenes():
+    """Run from the source tree without installing, the scenes are the checkout's scenes/ folder."""
+    from warp_sphdem.scene.loading import SOURCE_SCENE_DIR, builtin_scene_names
+
+    assert (SOURCE_SCENE_DIR / "ground-collapse.toml").is_file()
+    assert sorted(p.stem for p in SOURCE_SCENE_DIR.glob("*.toml")) == builtin_scene_names()

@@ -24,11 +24,15 @@ class LoadedScene:
     resolved: dict  # the merged table that was validated (without presets)
 
 
+# a source checkout imported without installing (PYTHONPATH=checkout): scenes/ beside the package
+SOURCE_SCENE_DIR = Path(__file__).resolve().parents[2] / "scenes"
+
+
 def _scene_dir() -> Path:
     try:
         return Path(str(resources.files("warp_sphdem.scene_files")))
-    except ModuleNotFoundError:  # a source checkout imported without installing: scenes/ beside the package
-        return Path(__file__).resolve().parents[2] / "scenes"
+    except ModuleNotFoundError:
+        return SOURCE_SCENE_DIR
 
 
 def builtin_scene_names() -> list[str]:
