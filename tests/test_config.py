@@ -135,5 +135,7 @@ def test_a_source_checkout_finds_its_built_in_scenes():
     """Run from the source tree without installing, the scenes are the checkout's scenes/ folder."""
     from warp_sphdem.scene.loading import SOURCE_SCENE_DIR, builtin_scene_names
 
+    if not (SOURCE_SCENE_DIR.parent / "pyproject.toml").is_file():
+        pytest.skip("the package under test is installed, not a source checkout")
     assert (SOURCE_SCENE_DIR / "ground-collapse.toml").is_file()
     assert sorted(p.stem for p in SOURCE_SCENE_DIR.glob("*.toml")) == builtin_scene_names()
