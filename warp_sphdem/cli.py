@@ -129,10 +129,13 @@ def main(argv=None) -> int:
                 raise SceneError("run: a SCENE (built-in name or .toml path) or --resume RUN_DIR is required")
             quiet_warp()
             from warp_sphdem.runner import RunOptions, run
+            from warp_sphdem.parallel.launch import on_ranks
 
-            res = run(RunOptions(scene=args.scene, device=args.device, out=args.out, end_time=args.end_time,
-                                 resolution=args.resolution, overrides=tuple(args.overrides), quiet=args.quiet,
-                                 usd=args.usd, resume=args.resume))
+            res = on_ranks(args, run, RunOptions)
+            if res is None:
+                res = run(RunOptions(scene=args.scene, device=args.device, out=args.out, end_time=args.end_time,
+                                     resolution=args.resolution, overrides=tuple(args.overrides), quiet=args.quiet,
+                                     usd=args.usd, resume=args.resume))
             return res.exit_code
         if args.command == "export-usd":
             from warp_sphdem.io.usd import export_usd

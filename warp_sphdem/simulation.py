@@ -19,6 +19,7 @@ import numpy as np
 import warp as wp
 
 from warp_sphdem import guard
+from warp_sphdem import parallel
 from warp_sphdem.guard import Diverged, GuardTrip
 from warp_sphdem.kernels import guard as gk
 from warp_sphdem.model import build as build_model
@@ -130,6 +131,9 @@ class Simulation:
         self.use_graph = self.device.is_cuda and scene.time.cuda_graph
         self._graphs = {}
         self.wall_time = 0.0
+        # the multi-rank driver under ``mpiexec -n N`` (N > 1), else None: the single-device step
+        self.parallel = parallel.attach(self)
+        self.use_graph = self.use_graph and self.parallel is None  # its exchanges synchronise
 
     # ---- set-up -------------------------------------------------------------------------------------
     @property
@@ -192,7 +196,9 @@ class Simulation:
         """One outer step: device work only."""
         dt = self.dt
         coupling = self.solvers.get("coupling")
-        if coupling is not None:
+        if self.parallel is not None:
+            self.parallel.advance_phases(dt, self.substeps)
+        elif coupling is not None:
             coupling.step(dt, self.substeps)
         else:
             water = self.solvers.get("water")
@@ -251,7 +257,10 @@ class Simulation:
 
     def check_guard(self) -> GuardTrip | None:
         """Each solver's own checks (e.g. a DEM contact-slot overflow raises a SceneError naming the key),
-        then the guard flags (one host synchronisation)."""
+        then the guard flags (one host synchronisation). On several ranks, every rank first gathers the
+        whole state and the flags are reduced (:meth:`warp_sphdem.parallel.dem_domain.DemDomain.sync`)."""
+        if self.parallel is not None:
+            self.parallel.sync()
         for solver in self.solvers.values():
             solver.check(self.step_count)
         return guard.read(self.status, self.phases, self.step_count, self.time)
@@ -353,5 +362,7 @@ class Simulation:
         self.time = float(time)
         for s in self.solvers.values():
             s.after_load(self.step_count)
+        if self.parallel is not None:
+            self.parallel.after_load()
         if self.supply is not None:
             self.supply.after_load(self.step_count)

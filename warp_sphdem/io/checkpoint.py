@@ -24,6 +24,8 @@ import h5py
 import numpy as np
 import warp as wp
 
+from warp_sphdem.parallel import barrier, is_writer
+
 __all__ = ["save_checkpoint", "load_checkpoint", "restore_checkpoint", "prune_frames", "Snapshot", "FORMAT"]
 
 FORMAT = "warp-sphdem-checkpoint/1"
@@ -43,6 +45,8 @@ def _fsync_dir(folder: Path):
 
 
 def _write(path: Path, arrays: dict, attrs: dict):
+    if not is_writer():  # several ranks hold the same gathered state: rank 0 writes it
+        return
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with h5py.File(tmp, "w") as f:
@@ -122,7 +126,8 @@ def prune_frames(path: Path, step: int, *, log=print) -> int:
     ``frames.h5.damaged`` and the run's frames restart at the checkpoint; one locked by another process is
     left as it is and the resume stops (SceneError: exit 2)."""
     path = Path(path)
-    if not path.exists():
+    barrier()  # every rank has read the frames of its metrics before rank 0 changes the file
+    if not path.exists() or not is_writer():
         return 0
     try:
         with h5py.File(path, "a") as f:

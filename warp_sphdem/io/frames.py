@@ -23,6 +23,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from warp_sphdem.parallel import is_writer
+
 __all__ = ["FrameWriter", "read_frames", "write_json_atomic"]
 
 FORMAT = "warp-sphdem-frames/1"
@@ -31,6 +33,9 @@ FORMAT = "warp-sphdem-frames/1"
 class FrameWriter:
     def __init__(self, path: Path, scene_name: str, *, append: bool = False):
         self.path = Path(path)
+        self.count = 0
+        if not is_writer():  # several ranks: rank 0 writes the one file
+            return
         if not append or not self.path.exists():
             with h5py.File(self.path, "w") as f:
                 f.attrs["format"] = FORMAT
@@ -41,6 +46,9 @@ class FrameWriter:
             self.count = len(f["frames"])
 
     def write(self, time: float, step: int, fields: dict) -> int:
+        if not is_writer():
+            self.count += 1
+            return self.count - 1
         with h5py.File(self.path, "a") as f:
             g = f["frames"].create_group(f"{self.count:06d}")
             g.attrs["time"] = float(time)
@@ -66,6 +74,8 @@ def read_frames(path: Path):
 
 
 def write_json_atomic(path: Path, obj):
+    if not is_writer():
+        return
     path = Path(path)
     tmp = path.with_suffix(path.suffix + ".tmp")
     with open(tmp, "w") as fh:

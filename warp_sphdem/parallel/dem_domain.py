@@ -1,0 +1,174 @@
+"""The soil split across ranks: slabs of equal particle count along the domain's longest axis.
+
+Storage: every rank holds the whole phase's arrays in the same slots (:mod:`.rows`), and works on a part.
+A rank *owns* the particles in its slab and integrates them; it also holds *ghost* copies of the particles
+of other slabs within ``halo`` of its own (twice the DEM's grid cell: the reach of a contact or bridge,
+2 r_max + s_max + skin, with room for the motion of one outer step). Every other slot is masked on that rank
+(``active = 0``, parked far away), so the neighbour grid, the list build, the contacts and the integrator
+skip it. Per outer step:
+
+1. migration: an owned particle whose position left the slab goes to the slab's rank with all its rows
+   (every per-particle array of the phase and its contact history, :mod:`.rows`);
+2. ghosts: each rank sends the particles within ``halo`` of another slab to that rank; a slot that becomes
+   present gets its list build position reset, so the next step rebuilds the Verlet list (history kept);
+3. before every DEM sub-step after the first, the ghosts' positions, velocities, spins, flags and bridge
+   counts are refreshed from their owners, and each sub-step tests every particle for a list rebuild.
+
+At every guard check (each ``time.guard_interval`` steps, each frame, the end), :meth:`sync` gathers every
+owner's rows onto every rank and reduces the guard flags and the list overflow: the frames, metrics,
+summary and checkpoints that follow read the whole phase, on every rank alike, exactly as on one rank. The
+step after it draws the slabs again from the active particles (the load rebalanced) and masks again.
+
+The time step, guards and metrics need no further reduction: the step depends only on the scene and the
+particles' constants, identical on every rank. The set-up (the dry pre-settle) runs on every rank alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from warp_sphdem.parallel.comm import communicator, exchange, transport
+from warp_sphdem.parallel.rows import GHOST_FIELDS, SoilRows
+from warp_sphdem.scene.config import SceneError
+
+__all__ = ["DemDomain", "FAR"]
+
+FAR = 1.0e15  # m: where a masked slot is parked (no grid cell, no contact; its square stays finite)
+AXES = "xyz"
+
+
+class DemDomain:
+    def __init__(self, sim):
+        comm = communicator()
+        self.comm, self.rank, self.size = comm, comm.Get_rank(), comm.Get_size()
+        self._check_supported(sim)
+        self.sim = sim
+        self.dem = sim.solvers["soil"]
+        self.rows = SoilRows(sim.soil, self.dem)
+        self.n = sim.soil.count
+        dom = sim.scene.domain
+        self.axis = int(np.argmax(np.asarray(dom.hi, float) - np.asarray(dom.lo, float)))
+        self.halo = 2.0 * float(self.dem.cell_size)
+        self.edges = np.zeros(self.size - 1)
+        self.owned = np.zeros(self.n, bool)
+        self.present = np.ones(self.n, bool)
+        self.sends = [np.zeros(0, np.int64)] * self.size
+        self.decomposed = False
+        self.migrated = 0
+        if self.rank == 0:
+            sim.log(f"{transport(str(sim.device))}; soil split into {self.size} slabs along "
+                    f"{AXES[self.axis]} (halo {self.halo:.3g} m)")
+
+    def _check_supported(self, sim):
+        from warp_sphdem.solvers.dem import DemSolver
+
+        soil = sim.solvers.get("soil")
+        if sim.water is not None or not isinstance(soil, DemSolver) or sim.supply is not None:
+            raise SceneError(f"{sim.scene.scene.name}: running on {self.size} MPI ranks needs a scene of DEM soil "
+                             f"alone (no water, modules.dem = true); run this scene on one rank")
+
+    # ---- the step -----------------------------------------------------------------------------------
+    def advance_phases(self, dt: float, substeps: int):
+        """The soil's part of one outer step on this rank's slab (host synchronisation at each exchange)."""
+        if not self.decomposed:
+            self._decompose()
+        else:
+            self._migrate()
+            self._ghosts()
+        for k in range(substeps):
+            if k:
+                self._refresh()
+            self.dem.step(dt / substeps, full_check=True)
+
+    def _x_axis(self, ids=None) -> np.ndarray:
+        x = self.rows.slot["x"].numpy()[: self.n, self.axis]
+        return np.nan_to_num(x if ids is None else x[ids])
+
+    def _owner_of(self, xa: np.ndarray) -> np.ndarray:
+        return np.searchsorted(self.edges, xa, side="right")
+
+    def _decompose(self):
+        """Slabs of equal active-particle count, drawn from the whole phase (every rank holds it here)."""
+        xa = self._x_axis()
+        act = self.rows.slot["active"].numpy()[: self.n] != 0
+        c = xa[act] if act.any() else xa
+        self.edges = (np.quantile(c, np.arange(1, self.size) / self.size) if len(c)
+                      else np.zeros(self.size - 1))
+        self.owned = self._owner_of(xa) == self.rank
+        self.present = np.ones(self.n, bool)
+        self._ghosts()
+        self.rows.set("x_build", np.flatnonzero(self.present), FAR)  # new slabs: every list is rebuilt
+        self.decomposed = True
+
+    def _alltoall(self, what: str, send: list, names=None) -> list:
+        payload = [(idx, self.rows.get(idx, names)) if len(idx) and s != self.rank else None
+                   for s, idx in enumerate(send)]
+        with exchange(what):
+            got = self.comm.alltoall(payload)
+        return [g for g in got if g is not None]
+
+    def _migrate(self):
+        ids = np.flatnonzero(self.owned)
+        dest = self._owner_of(self._x_axis(ids))
+        send = [ids[dest == s] if s != self.rank else np.zeros(0, np.int64) for s in range(self.size)]
+        got = self._alltoall("migration", send)
+        self.owned[ids[dest != self.rank]] = False
+        for idx, rows in got:
+            self.rows.put(idx, rows)
+            self.owned[idx] = True
+            self.rows.set("x_build", idx, FAR)
+            self.migrated += len(idx)
+
+    def _ghosts(self):
+        ids = np.flatnonzero(self.owned)
+        xa = self._x_axis(ids)
+        lo = np.concatenate([[-np.inf], self.edges]) - self.halo
+        hi = np.concatenate([self.edges, [np.inf]]) + self.halo
+        self.sends = [ids[(xa >= lo[s]) & (xa < hi[s])] if s != self.rank else np.zeros(0, np.int64)
+                      for s in range(self.size)]
+        got = self._alltoall("ghost exchange", self.sends, GHOST_FIELDS)
+        present = self.owned.copy()
+        for idx, rows in got:
+            self.rows.put(idx, rows)
+            present[idx] = True
+        arrived = np.flatnonzero(present & ~self.present)
+        left = np.flatnonzero(self.present & ~present)
+        self.rows.set("x_build", arrived, FAR)
+        self.rows.set("active", left, 0)
+        self.rows.set("x", left, FAR)
+        self.present = present
+
+    def _refresh(self):
+        for idx, rows in self._alltoall("ghost refresh", self.sends, GHOST_FIELDS):
+            self.rows.put(idx, rows)
+
+    # ---- host-synchronised points -------------------------------------------------------------------
+    def sync(self):
+        """Every owner's rows onto every rank; the guard flags and the list overflow reduced."""
+        from mpi4py import MPI
+
+        if self.decomposed:
+            ids = np.flatnonzero(self.owned)
+            with exchange("gather of the whole phase"):
+                got = self.comm.allgather((ids, self.rows.get(ids)))
+            for r, (idx, rows) in enumerate(got):
+                if r != self.rank:
+                    self.rows.put(idx, rows)
+            self.present = np.ones(self.n, bool)
+            self.decomposed = False
+        status = self.sim.status
+        s = status.numpy().astype(np.int32)
+        ov = self.dem.overflow.numpy().astype(np.int32)
+        out_s, out_ov = np.empty_like(s), np.empty_like(ov)
+        with exchange("guard reduction"):
+            self.comm.Allreduce(s[:1], out_s[:1], op=MPI.MAX)  # the worst cause
+            self.comm.Allreduce(s[1:], out_s[1:], op=MPI.MIN)  # the first particle of each cause
+            self.comm.Allreduce(ov, out_ov, op=MPI.MAX)
+        status.assign(out_s)
+        self.dem.overflow.assign(out_ov)
+
+    def after_load(self):
+        """A checkpoint was put back on every rank alike: the next step draws the slabs from it."""
+        self.present = np.ones(self.n, bool)
+        self.decomposed = False
+

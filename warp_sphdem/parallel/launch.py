@@ -1,0 +1,40 @@
+"""``warp-sphdem run`` on several ranks: each rank's device and output, and the failure handling.
+
+Rank 0 runs the command as given and writes the run folder; the others run the same command quietly, with
+their own device, and write nothing (``warp_sphdem.parallel.is_writer``; a fresh run gives them a scratch
+folder for the files the runner creates itself, removed at the end). Any exception on a rank ends every
+rank (:func:`warp_sphdem.parallel.comm.guarded`).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+
+from warp_sphdem.parallel.ranks import world
+
+__all__ = ["on_ranks"]
+
+
+def on_ranks(args, run, options):
+    """The run's result on this rank, or None with one rank (the caller then runs as always).
+
+    ``run`` and ``options`` are the runner's ``run`` and ``RunOptions``, passed in because the runner sits
+    above this package."""
+    w = world()
+    if w.size <= 1:
+        return None
+    from warp_sphdem.parallel.comm import communicator, guarded, rank_device
+
+    communicator()
+    scratch = tempfile.mkdtemp(prefix=f"warp-sphdem-rank{w.rank}-") if w.rank > 0 else None
+    out = args.out if w.rank == 0 else f"{scratch}/run"
+    opts = options(scene=args.scene, device=args.device or rank_device(), out=out, end_time=args.end_time,
+                   resolution=args.resolution, overrides=tuple(args.overrides), quiet=args.quiet or w.rank > 0,
+                   usd=args.usd and w.rank == 0, resume=args.resume)
+    try:
+        with guarded():
+            return run(opts)
+    finally:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
