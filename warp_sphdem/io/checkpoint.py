@@ -124,10 +124,17 @@ def prune_frames(path: Path, step: int, *, log=print) -> int:
     """Drop the frames of ``frames.h5`` written after ``step`` (the resumed checkpoint); returns how many.
     A file that cannot be opened (killed while HDF5 metadata was being written) is kept aside as
     ``frames.h5.damaged`` and the run's frames restart at the checkpoint; one locked by another process is
-    left as it is and the resume stops (SceneError: exit 2)."""
-    path = Path(path)
-    barrier()  # every rank has read the frames of its metrics before rank 0 changes the file
-    if not path.exists() or not is_writer():
+    left as it is and the resume stops (SceneError: exit 2). On several ranks rank 0 alone changes the file,
+    while no other rank reads it (HDF5 locks the file)."""
+    barrier()
+    try:
+        return _prune_frames(Path(path), step, log) if is_writer() else 0
+    finally:
+        barrier()
+
+
+def _prune_frames(path: Path, step: int, log) -> int:
+    if not path.exists():
         return 0
     try:
         with h5py.File(path, "a") as f:

@@ -18,9 +18,11 @@ __all__ = ["World", "world", "attach", "is_writer", "barrier"]
 def barrier():
     """Wait for every rank (nothing on one rank)."""
     if world().size > 1:
-        from warp_sphdem.parallel.comm import communicator
+        from warp_sphdem.parallel.comm import communicator, exchange
 
-        communicator().barrier()
+        comm = communicator()
+        with exchange("a barrier"):
+            comm.barrier()
 
 
 def attach(sim):

@@ -1,0 +1,235 @@
+"""One scene across several MPI ranks (``mpiexec -n N warp-sphdem run``), on CPU ranks.
+
+Every case runs ``mpiexec`` as a subprocess with a timeout. They compare a multi-rank run with the one-rank
+run of the same scene: the particle count of every frame and the number still active (nothing lost or
+doubled when a particle migrates or retires), the total mass (exact: the masses are constants of the
+model, every rank builds the same ones, and a rank never creates or drops a particle), and the positions
+within a stated tolerance.
+
+Tolerance. On several ranks a rank rebuilds its Verlet list when a particle arrives or a ghost appears,
+at other steps than the one rank does; a rebuild lists a particle's partners in a new order, and the
+float32 sum of its contact forces then rounds differently (about 1e-7 relative). Nothing else differs:
+each rank integrates its own particles with the same kernels, and the ghosts it reads are the owners'
+values. Dense granular flow is chaotic, so that rounding grows: in ground-collapse-dry at ci with the
+outlet opened at 0.01 s, the largest position difference is 3e-8 m at 0.04 s and 6e-5 m at 0.1 s on 2 and
+4 ranks. The cases therefore stop at 0.1 s and allow 0.05 grain diameters (5e-4 m at ci, eight times the
+measured difference); later, a chaotic flow keeps only statistical agreement (the discharged mass at
+0.8 s differs by about 3 %, as two one-rank runs of slightly different packings do). The discharged mass
+up to 0.1 s, a count of retired grains times their masses, agrees exactly.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+MPIEXEC = shutil.which("mpiexec", path=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}")
+
+try:
+    import mpi4py  # noqa: F401
+
+    HAVE_MPI4PY = True
+except ImportError:
+    HAVE_MPI4PY = False
+
+pytestmark = pytest.mark.skipif(MPIEXEC is None or not HAVE_MPI4PY,
+                                reason="needs mpiexec and mpi4py: pip install '.[mpi]'")
+
+SCENE = ["ground-collapse-dry", "--resolution", "ci", "--set", "domain.outlet.open_time=0.01"]
+END = "0.1"
+DIAMETER = 0.01  # m, the grain at ci
+TOL = 0.05 * DIAMETER
+
+
+def _env(extra=None):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    env.update(extra or {})
+    return env
+
+
+def mpirun(n: int, args: list, timeout: float = 180, extra_env=None) -> subprocess.CompletedProcess:
+    cmd = [MPIEXEC, "-n", str(n), sys.executable] + [str(a) for a in args]
+    r = subprocess.run(cmd, cwd=ROOT, env=_env(extra_env), capture_output=True, text=True, timeout=timeout)
+    return r
+
+
+def run_scene(n: int, out: Path, *args, timeout: float = 180) -> subprocess.CompletedProcess:
+    r = mpirun(n, ["-m", "warp_sphdem", "run", *args, "--out", out, "--quiet"], timeout=timeout)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r
+
+
+def frames(path: Path) -> dict:
+    out = {}
+    with h5py.File(path, "r") as f:
+        for k in sorted(f["frames"]):
+            g = f["frames"][k]
+            out[int(g.attrs["step"])] = {n: g["soil"][n][()] for n in g["soil"]}
+    return out
+
+
+def assert_same_run(a: Path, b: Path, *, tol: float = TOL):
+    fa, fb = frames(a / "frames.h5"), frames(b / "frames.h5")
+    assert sorted(fa) == sorted(fb)
+    for step in fa:
+        x, y = fa[step], fb[step]
+        assert len(x["position"]) == len(y["position"]), step
+        assert np.array_equal(x["id"], y["id"])
+        assert int(x["active"].sum()) == int(y["active"].sum()), f"step {step}: active particles differ"
+        assert np.array_equal(x["active"], y["active"]), f"step {step}: different particles retired"
+        err = np.abs(x["position"] - y["position"]).max()
+        assert err <= tol, f"step {step}: positions differ by {err:.3g} m > {tol:.3g} m"
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("mpi")
+    for n in (1, 2, 4):
+        run_scene(n, base / f"n{n}", *SCENE, "--end-time", END)
+    return base
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_ranks_match_one_rank(runs, n):
+    assert_same_run(runs / "n1", runs / f"n{n}")
+    import json
+
+    s1 = json.loads((runs / "n1" / "summary.json").read_text())
+    sn = json.loads((runs / f"n{n}" / "summary.json").read_text())
+    assert sn["status"] == "completed" and sn["particles"] == s1["particles"]
+    m1, mn = s1["metrics"], sn["metrics"]
+    assert mn["initial_mass_kg"] == m1["initial_mass_kg"]  # mass conserved exactly
+    assert mn["discharged_mass_kg"] == m1["discharged_mass_kg"] > 0.0
+    assert not (runs / f"n{n}" / "summary.json.tmp").exists()
+
+
+def test_start_line_names_the_transport(tmp_path):
+    r = run_scene(2, tmp_path / "run", *SCENE, "--end-time", "0.01")
+    assert "2 MPI ranks" in r.stderr and "transport: host buffers" in r.stderr
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["checkpoint.h5", "frames.h5", "scene.toml",
+                                                                    "summary.json"]
+
+
+def test_bounce_migrates_the_grain(tmp_path):
+    """One grain falling through the boundary of two slabs (split along z) and back: the same bounce."""
+    run_scene(1, tmp_path / "n1", "bounce", "--resolution", "ci", "--end-time", "0.08")
+    run_scene(2, tmp_path / "n2", "bounce", "--resolution", "ci", "--end-time", "0.08")
+    assert_same_run(tmp_path / "n1", tmp_path / "n2", tol=1e-6)
+
+
+def test_one_rank_imports_no_mpi():
+    """``mpiexec -n 1`` is the single-device path: no mpi4py, no driver."""
+    code = ("import sys; from warp_sphdem import load_scene, Simulation; "
+            "s = Simulation(load_scene('bounce', resolution='ci').scene, 'cpu', log=lambda m: None); "
+            "s.advance(3); assert s.parallel is None and 'mpi4py' not in sys.modules; print('ok')")
+    r = mpirun(1, ["-c", code], timeout=120)
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr[-2000:]
+
+
+def test_unsupported_scene_is_refused(tmp_path):
+    r = mpirun(2, ["-m", "warp_sphdem", "run", "dam-break", "--resolution", "ci", "--out", tmp_path / "r"],
+               timeout=180)
+    assert r.returncode != 0
+    assert "MPI ranks needs a scene of DEM soil alone" in r.stderr
+
+
+def test_checkpoint_of_two_ranks_resumes_on_one_and_four(runs, tmp_path):
+    run_scene(2, tmp_path / "two", *SCENE, "--end-time", "0.06")
+    for n in (1, 4):
+        shutil.copytree(tmp_path / "two", tmp_path / f"on{n}")
+        r = mpirun(n, ["-m", "warp_sphdem", "run", "--resume", tmp_path / f"on{n}", "--end-time", END, "--quiet"])
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert_same_run(runs / "n1", tmp_path / f"on{n}")
+
+
+def _rank_pid(root_pid: int, rank: int):
+    """The pid of MPI rank ``rank`` among the descendants of ``root_pid`` (Linux /proc), or None."""
+    children = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(d.name))
+    todo, seen = [root_pid], []
+    while todo:
+        p = todo.pop()
+        seen.append(p)
+        todo.extend(children.get(p, []))
+    for p in seen[1:]:
+        try:
+            env = Path(f"/proc/{p}/environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if f"PMI_RANK={rank}".encode() in env and b"warp_sphdem" in Path(f"/proc/{p}/cmdline").read_bytes():
+            return p
+    return None
+
+
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="finds the rank's process through /proc")
+def test_killed_rank_stops_every_rank(tmp_path):
+    out = tmp_path / "run"
+    cmd = [MPIEXEC, "-n", "2", sys.executable, "-m", "warp_sphdem", "run", *SCENE, "--end-time", "0.8",
+           "--set", "time.checkpoint_interval=0.02", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=_env({"WARP_SPHDEM_MPI_TIMEOUT": "10"}),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        t0 = time.monotonic()
+        while not (out / "checkpoint.h5").exists():
+            assert proc.poll() is None, proc.stdout.read()[-2000:]
+            assert time.monotonic() - t0 < 120, "no checkpoint within 120 s"
+            time.sleep(0.2)
+        pid = _rank_pid(proc.pid, 1)
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        t_kill = time.monotonic()
+        rc = proc.wait(timeout=30)
+        assert rc != 0 and time.monotonic() - t_kill < 30
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    from warp_sphdem.io.checkpoint import load_checkpoint
+
+    arrays, attrs = load_checkpoint(out / "checkpoint.h5")
+    assert attrs["step"] > 0 and "soil/x" in arrays
+
+
+FAIL_SCRIPT = """
+import sys, time
+from warp_sphdem.parallel.comm import communicator, exchange, guarded
+comm = communicator()
+mode = sys.argv[1]
+with guarded():
+    if comm.Get_rank() == 1:
+        if mode == "raise":
+            raise RuntimeError("disk full")
+        time.sleep(120)  # hangs: never reaches the exchange
+    with exchange("a test exchange"):
+        comm.barrier()
+"""
+
+
+@pytest.mark.parametrize("mode", ["raise", "hang"])
+def test_failing_rank_names_itself(mode):
+    """An exception on one rank ends both with its rank and cause; a rank that stops answering ends both
+    through the watchdog of the rank waiting for it."""
+    t0 = time.monotonic()
+    r = mpirun(2, ["-c", FAIL_SCRIPT, mode], timeout=60, extra_env={"WARP_SPHDEM_MPI_TIMEOUT": "3"})
+    assert r.returncode != 0 and time.monotonic() - t0 < 30
+    if mode == "raise":
+        assert "rank 1 of 2 failed: RuntimeError: disk full" in r.stderr
+    else:
+        assert "rank 0 of 2 failed: no answer from another rank for 3 s during a test exchange" in r.stderr
