@@ -128,6 +128,14 @@ def test_bounce_migrates_the_grain(tmp_path):
     assert_same_run(tmp_path / "n1", tmp_path / "n2", tol=1e-6)
 
 
+def test_wet_soil_carries_its_bridges(tmp_path):
+    """Cohesion: liquid bridges, their volumes and counts migrate and are read across the slab boundary."""
+    wet = ["ground-collapse-wet", "--resolution", "ci", "--set", "domain.outlet.open_time=0.01", "--end-time", "0.06"]
+    run_scene(1, tmp_path / "n1", *wet)
+    run_scene(2, tmp_path / "n2", *wet)
+    assert_same_run(tmp_path / "n1", tmp_path / "n2")
+
+
 def test_one_rank_imports_no_mpi():
     """``mpiexec -n 1`` is the single-device path: no mpi4py, no driver."""
     code = ("import sys; from warp_sphdem import load_scene, Simulation; "

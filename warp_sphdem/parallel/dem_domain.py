@@ -11,8 +11,8 @@ skip it. Per outer step:
    (every per-particle array of the phase and its contact history, :mod:`.rows`);
 2. ghosts: each rank sends the particles within ``halo`` of another slab to that rank; a slot that becomes
    present gets its list build position reset, so the next step rebuilds the Verlet list (history kept);
-3. before every DEM sub-step after the first, the ghosts' positions, velocities, spins, flags and bridge
-   counts are refreshed from their owners, and each sub-step tests every particle for a list rebuild.
+3. before every DEM sub-step after the first, the ghosts' positions, velocities, spins and bridge counts
+   are refreshed from their owners, and each sub-step tests every particle for a list rebuild.
 
 At every guard check (each ``time.guard_interval`` steps, each frame, the end), :meth:`sync` gathers every
 owner's rows onto every rank and reduces the guard flags and the list overflow: the frames, metrics,
@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from warp_sphdem.parallel.comm import communicator, exchange, transport
-from warp_sphdem.parallel.rows import GHOST_FIELDS, SoilRows
+from warp_sphdem.parallel.rows import GHOST_FIELDS, SUBSTEP_FIELDS, SoilRows
 from warp_sphdem.scene.config import SceneError
 
 __all__ = ["DemDomain", "FAR"]
@@ -139,7 +139,7 @@ class DemDomain:
         self.present = present
 
     def _refresh(self):
-        for idx, rows in self._alltoall("ghost refresh", self.sends, GHOST_FIELDS):
+        for idx, rows in self._alltoall("ghost refresh", self.sends, SUBSTEP_FIELDS):
             self.rows.put(idx, rows)
 
     # ---- host-synchronised points -------------------------------------------------------------------

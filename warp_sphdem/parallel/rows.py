@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SoilRows", "GHOST_FIELDS"]
+__all__ = ["SoilRows", "GHOST_FIELDS", "SUBSTEP_FIELDS"]
 
 # what a neighbour's contact kernel reads of a ghost (positions, velocities, spin, flags, bridge counts)
 GHOST_FIELDS = ("x", "v", "omega", "active", "retired_step", "saturation", "nbridge0", "nbridge1")
+# what changes between two DEM sub-steps (the flags change only at the guard, after the last)
+SUBSTEP_FIELDS = ("x", "v", "omega", "nbridge0", "nbridge1")
 
 
 class SoilRows:
