@@ -112,6 +112,9 @@ def test_ranks_match_one_rank(runs, n):
     assert mn["initial_mass_kg"] == m1["initial_mass_kg"]  # mass conserved exactly
     assert mn["discharged_mass_kg"] == m1["discharged_mass_kg"] > 0.0
     assert not (runs / f"n{n}" / "summary.json.tmp").exists()
+    par = sn["solver_stats"]["parallel"]
+    assert par["ranks"] == n and par["axis"] == "x" and par["migrations"] > 0
+    assert "parallel" not in s1["solver_stats"]
 
 
 def test_start_line_names_the_transport(tmp_path):

@@ -303,6 +303,8 @@ class Simulation:
             st = s.stats()
             if st:
                 out[name] = st
+        if self.parallel is not None:  # every rank calls it: a reduction
+            out["parallel"] = self.parallel.stats()
         return out
 
     def run_until(self, t_end: float, *, on_frame=None, frame_every: int = 1, on_guard=None):

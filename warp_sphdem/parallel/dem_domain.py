@@ -167,6 +167,13 @@ class DemDomain:
         status.assign(out_s)
         self.dem.overflow.assign(out_ov)
 
+    def stats(self) -> dict:
+        """For ``summary.json`` (every rank calls it: the migration count is summed)."""
+        with exchange("statistics"):
+            migrated = self.comm.allreduce(int(self.migrated))
+        return {"ranks": self.size, "axis": AXES[self.axis], "halo_m": self.halo, "migrations": migrated,
+                "slab_edges_m": [float(e) for e in self.edges]}
+
     def after_load(self):
         """A checkpoint was put back on every rank alike: the next step draws the slabs from it."""
         self.present = np.ones(self.n, bool)
