@@ -161,6 +161,7 @@ def test_checkpoint_of_two_ranks_resumes_on_one_and_four(runs, tmp_path):
         shutil.copytree(tmp_path / "two", tmp_path / f"on{n}")
         r = mpirun(n, ["-m", "warp_sphdem", "run", "--resume", tmp_path / f"on{n}", "--end-time", END, "--quiet"])
         assert r.returncode == 0, r.stderr[-3000:]
+        assert "Warning" not in r.stderr, r.stderr[-3000:]  # every rank replays the same frames
         assert_same_run(runs / "n1", tmp_path / f"on{n}")
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from warp_sphdem.parallel import is_writer
+from warp_sphdem.parallel import barrier, is_writer
 
 __all__ = ["FrameWriter", "read_frames", "write_json_atomic"]
 
@@ -33,17 +33,17 @@ FORMAT = "warp-sphdem-frames/1"
 class FrameWriter:
     def __init__(self, path: Path, scene_name: str, *, append: bool = False):
         self.path = Path(path)
-        self.count = 0
-        if not is_writer():  # several ranks: rank 0 writes the one file
-            return
-        if not append or not self.path.exists():
+        if is_writer() and (not append or not self.path.exists()):  # several ranks: rank 0 writes the file
             with h5py.File(self.path, "w") as f:
                 f.attrs["format"] = FORMAT
                 f.attrs["scene"] = scene_name
                 f.attrs["units"] = "SI"
                 f.create_group("frames")
-        with h5py.File(self.path, "r") as f:
-            self.count = len(f["frames"])
+        self.count = 0
+        if self.path.exists() and (append or is_writer()):
+            with h5py.File(self.path, "r") as f:
+                self.count = len(f["frames"])
+        barrier()  # every rank has counted the frames before rank 0 appends (HDF5 locks the file)
 
     def write(self, time: float, step: int, fields: dict) -> int:
         if not is_writer():

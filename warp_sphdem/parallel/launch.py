@@ -29,8 +29,10 @@ def on_ranks(args, run, options):
     communicator()
     scratch = tempfile.mkdtemp(prefix=f"warp-sphdem-rank{w.rank}-") if w.rank > 0 else None
     out = args.out if w.rank == 0 else f"{scratch}/run"
+    # the USD stage is rank 0's too: the others leave it out even where the scene asks for it
+    overrides = tuple(args.overrides) + (("output.usd=false",) if w.rank > 0 else ())
     opts = options(scene=args.scene, device=args.device or rank_device(), out=out, end_time=args.end_time,
-                   resolution=args.resolution, overrides=tuple(args.overrides), quiet=args.quiet or w.rank > 0,
+                   resolution=args.resolution, overrides=overrides, quiet=args.quiet or w.rank > 0,
                    usd=args.usd and w.rank == 0, resume=args.resume)
     try:
         with guarded():
