@@ -20,7 +20,8 @@ summary and checkpoints that follow read the whole phase, on every rank alike, e
 step after it draws the slabs again from the active particles (the load rebalanced) and masks again.
 
 The time step, guards and metrics need no further reduction: the step depends only on the scene and the
-particles' constants, identical on every rank. The set-up (the dry pre-settle) runs on every rank alike.
+particles' constants, identical on every rank. The set-up (the dry pre-settle) runs on every rank alike,
+and every rank then takes rank 0's state of the phase.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ class DemDomain:
         self.sends = [np.zeros(0, np.int64)] * self.size
         self.decomposed = False
         self.migrated = 0
+        self._from_rank0()
         if self.rank == 0:
             sim.log(f"{transport(str(sim.device))}; soil split into {self.size} slabs along "
                     f"{AXES[self.axis]} (halo {self.halo:.3g} m)")
@@ -66,6 +68,15 @@ class DemDomain:
         if sim.water is not None or not isinstance(soil, DemSolver) or sim.supply is not None:
             raise SceneError(f"{sim.scene.scene.name}: running on {self.size} MPI ranks needs a scene of DEM soil "
                              f"alone (no water, modules.dem = true); run this scene on one rank")
+
+    def _from_rank0(self):
+        """Every rank starts from rank 0's phase: the set-up (the dry pre-settle) ran on every rank, and
+        on a GPU its atomic sums may round differently from rank to rank."""
+        ids = np.arange(self.n)
+        with exchange("set-up broadcast"):
+            rows = self.comm.bcast(self.rows.get(ids) if self.rank == 0 else None, root=0)
+        if self.rank != 0:
+            self.rows.put(ids, rows)
 
     # ---- the step -----------------------------------------------------------------------------------
     def advance_phases(self, dt: float, substeps: int):
