@@ -185,7 +185,8 @@ def _rank_pid(root_pid: int, rank: int):
             env = Path(f"/proc/{p}/environ").read_bytes().split(b"\0")
         except OSError:
             continue
-        if f"PMI_RANK={rank}".encode() in env and b"warp_sphdem" in Path(f"/proc/{p}/cmdline").read_bytes():
+        names = (f"PMI_RANK={rank}".encode(), f"OMPI_COMM_WORLD_RANK={rank}".encode())  # MPICH, Open MPI
+        if any(n in env for n in names) and b"warp_sphdem" in Path(f"/proc/{p}/cmdline").read_bytes():
             return p
     return None
 

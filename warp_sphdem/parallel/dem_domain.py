@@ -9,8 +9,9 @@ skip it. Per outer step:
 
 1. migration: an owned particle whose position left the slab goes to the slab's rank with all its rows
    (every per-particle array of the phase and its contact history, :mod:`.rows`);
-2. ghosts: each rank sends the particles within ``halo`` of another slab to that rank; a slot that becomes
-   present gets its list build position reset, so the next step rebuilds the Verlet list (history kept);
+2. ghosts: each rank sends the particles within ``halo`` of another slab to that rank (one exchange with
+   the migration); a slot that becomes present gets its list build position reset, so the next step
+   rebuilds the Verlet list (history kept);
 3. before every DEM sub-step after the first, the ghosts' positions, velocities, spins and bridge counts
    are refreshed from their owners, and each sub-step tests every particle for a list rebuild.
 
@@ -84,8 +85,7 @@ class DemDomain:
         if not self.decomposed:
             self._decompose()
         else:
-            self._migrate()
-            self._ghosts()
+            self._exchange()
         for k in range(substeps):
             if k:
                 self._refresh()
@@ -107,7 +107,7 @@ class DemDomain:
                       else np.zeros(self.size - 1))
         self.owned = self._owner_of(xa) == self.rank
         self.present = np.ones(self.n, bool)
-        self._ghosts()
+        self._exchange()
         self.rows.set("x_build", np.flatnonzero(self.present), FAR)  # new slabs: every list is rebuilt
         self.decomposed = True
 
@@ -118,30 +118,52 @@ class DemDomain:
             got = self.comm.alltoall(payload)
         return [g for g in got if g is not None]
 
-    def _migrate(self):
-        ids = np.flatnonzero(self.owned)
-        dest = self._owner_of(self._x_axis(ids))
-        send = [ids[dest == s] if s != self.rank else np.zeros(0, np.int64) for s in range(self.size)]
-        got = self._alltoall("migration", send)
-        self.owned[ids[dest != self.rank]] = False
-        for idx, rows in got:
-            self.rows.put(idx, rows)
-            self.owned[idx] = True
-            self.rows.set("x_build", idx, FAR)
-            self.migrated += len(idx)
-
-    def _ghosts(self):
-        ids = np.flatnonzero(self.owned)
-        xa = self._x_axis(ids)
+    def _near(self, xa: np.ndarray) -> list:
+        """Per rank, which of the positions ``xa`` lie within the halo of its slab."""
         lo = np.concatenate([[-np.inf], self.edges]) - self.halo
         hi = np.concatenate([self.edges, [np.inf]]) + self.halo
-        self.sends = [ids[(xa >= lo[s]) & (xa < hi[s])] if s != self.rank else np.zeros(0, np.int64)
-                      for s in range(self.size)]
-        got = self._alltoall("ghost exchange", self.sends, GHOST_FIELDS)
+        return [(xa >= lo[s]) & (xa < hi[s]) for s in range(self.size)]
+
+    def _ghost_sends(self) -> list:
+        ids = np.flatnonzero(self.owned)
+        near = self._near(self._x_axis(ids))
+        return [ids[near[s]] if s != self.rank else np.zeros(0, np.int64) for s in range(self.size)]
+
+    def _exchange(self):
+        """Migration and ghosts in one exchange. Each rank sends the full rows of the owned particles that
+        left its slab to their new owner, and every owned particle (leaving ones included) as a ghost to each
+        other rank, but the new owner, whose slab's halo holds it; a particle that left stays a ghost where
+        it came from if it is still within that halo. So every rank ends with the particles of other slabs
+        within its halo, each sent once, and with its new owned set."""
+        ids = np.flatnonzero(self.owned)
+        xa = self._x_axis(ids)
+        dest, near = self._owner_of(xa), self._near(xa)
+        empty = np.zeros(0, np.int64)
+        payload = []
+        for s in range(self.size):
+            mig = ids[dest == s] if s != self.rank else empty
+            gho = ids[near[s] & (dest != s)] if s != self.rank else empty
+            payload.append((mig, self.rows.get(mig), gho, self.rows.get(gho, GHOST_FIELDS))
+                           if len(mig) or len(gho) else None)
+        with exchange("migration and ghost exchange"):
+            got = [g for g in self.comm.alltoall(payload) if g is not None]
+        leaving = dest != self.rank
+        self.owned[ids[leaving]] = False
         present = self.owned.copy()
-        for idx, rows in got:
-            self.rows.put(idx, rows)
-            present[idx] = True
+        present[ids[leaving & near[self.rank]]] = True
+        for mig, mrows, gho, grows in got:
+            self.rows.put(mig, mrows)
+            self.owned[mig] = True
+            present[mig] = True
+            self.rows.set("x_build", mig, FAR)
+            self.migrated += len(mig)
+            self.rows.put(gho, grows)
+            present[gho] = True
+        self._mask(present)
+        self.sends = self._ghost_sends()
+
+    def _mask(self, present: np.ndarray):
+        """Slots that became present rebuild the list; those no longer present are masked and parked."""
         arrived = np.flatnonzero(present & ~self.present)
         left = np.flatnonzero(self.present & ~present)
         self.rows.set("x_build", arrived, FAR)
