@@ -60,8 +60,9 @@ def transport(device: str) -> str:
 
 def _abort(message: str, code: int = 1):
     w = world()
-    sys.stderr.write(f"warp-sphdem: rank {w.rank} of {w.size} failed: {message}\n")
-    sys.stderr.flush()
+    err = sys.__stderr__  # the other ranks' reports are silenced (launch.on_ranks), their failure is not
+    err.write(f"warp-sphdem: rank {w.rank} of {w.size} failed: {message}\n")
+    err.flush()
     _time.sleep(0.5)  # the launcher forwards the message before the abort tears the ranks down
     communicator().Abort(code)
     os._exit(code)  # Abort does not return; this is for an MPI that lets it

@@ -2,13 +2,16 @@
 
 Rank 0 runs the command as given and writes the run folder; the others run the same command quietly, with
 their own device, and write nothing (``warp_sphdem.parallel.is_writer``; a fresh run gives them a scratch
-folder for the files the runner creates itself, removed at the end). Any exception on a rank ends every
+folder for the files the runner creates itself, removed at the end) and print nothing but their failure. Any exception on a rank ends every
 rank (:func:`warp_sphdem.parallel.comm.guarded`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import shutil
+import sys
 import tempfile
 
 from warp_sphdem.parallel.ranks import world
@@ -34,9 +37,12 @@ def on_ranks(args, run, options):
     opts = options(scene=args.scene, device=args.device or rank_device(), out=out, end_time=args.end_time,
                    resolution=args.resolution, overrides=overrides, quiet=args.quiet or w.rank > 0,
                    usd=args.usd and w.rank == 0, resume=args.resume)
+    # the other ranks' reports repeat rank 0's (the same gathered state) and name their scratch folder
+    quiet = open(os.devnull, "w") if w.rank > 0 else None
     try:
-        with guarded():
+        with guarded(), contextlib.redirect_stdout(quiet or sys.stdout), contextlib.redirect_stderr(quiet or sys.stderr):
             return run(opts)
     finally:
         if scratch is not None:
+            quiet.close()
             shutil.rmtree(scratch, ignore_errors=True)
