@@ -165,6 +165,16 @@ def test_checkpoint_of_two_ranks_resumes_on_one_and_four(runs, tmp_path):
         assert_same_run(runs / "n1", tmp_path / f"on{n}")
 
 
+def test_overflow_stops_every_rank_with_last_good(tmp_path):
+    """A list overflow found on any rank is reduced at the guard check: every rank stops with exit code 3,
+    rank 0 saves last_good.h5 in the run folder and the message comes once."""
+    r = mpirun(2, ["-m", "warp_sphdem", "run", *SCENE, "--end-time", "0.02", "--set", "soil.contact_capacity=4",
+                   "--out", tmp_path / "run", "--quiet"])
+    assert r.returncode == 3, r.stderr[-2000:]
+    assert r.stderr.count("soil.contact_capacity: 4 neighbour-list entries overflowed") == 1
+    assert (tmp_path / "run" / "last_good.h5").exists()
+
+
 def _rank_pid(root_pid: int, rank: int):
     """The pid of MPI rank ``rank`` among the descendants of ``root_pid`` (Linux /proc), or None."""
     children = {}
