@@ -4,8 +4,8 @@ The rank count comes from the launcher's environment (MPICH/Hydra ``PMI_SIZE``, 
 ``OMPI_COMM_WORLD_SIZE``), so a plain run, or a run of one rank, neither imports mpi4py nor changes a
 single launch: :func:`attach` returns None and the simulation steps exactly as on one device. With more than
 one rank, :mod:`warp_sphdem.parallel.comm` starts MPI (the ``mpi`` extra: mpi4py and MPICH from PyPI),
-gives each rank its device and the failure handling, and :mod:`warp_sphdem.parallel.dem_domain` splits the
-soil into slabs (docs in that module).
+gives each rank its device and the failure handling, and :mod:`warp_sphdem.parallel.slabs` splits a phase
+into slabs (the soil: :mod:`.dem_domain`; the water: :mod:`.water_domain`).
 """
 
 from __future__ import annotations
@@ -29,6 +29,6 @@ def attach(sim):
     """The multi-rank driver of ``sim``, or None on one rank (the single-device step, unchanged)."""
     if world().size <= 1:
         return None
-    from warp_sphdem.parallel.dem_domain import DemDomain
+    from warp_sphdem.parallel.drivers import driver_for
 
-    return DemDomain(sim)
+    return driver_for(sim)

@@ -1,4 +1,4 @@
-"""Per-particle rows of the soil phase as host arrays: what a migrating particle carries and what a ghost
+"""Per-particle rows of a phase as host arrays: what a migrating particle carries and what a ghost
 needs.
 
 Every rank holds the arrays of the whole phase in the same slots (slot i is particle i everywhere, built
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SoilRows", "GHOST_FIELDS", "SUBSTEP_FIELDS"]
+__all__ = ["PhaseRows", "GHOST_FIELDS", "SUBSTEP_FIELDS"]
 
 # what a neighbour's contact kernel reads of a ghost (positions, velocities, spin, flags, bridge counts)
 GHOST_FIELDS = ("x", "v", "omega", "active", "retired_step", "saturation", "nbridge0", "nbridge1")
@@ -23,19 +23,23 @@ GHOST_FIELDS = ("x", "v", "omega", "active", "retired_step", "saturation", "nbri
 SUBSTEP_FIELDS = ("x", "v", "omega", "nbridge0", "nbridge1")
 
 
-class SoilRows:
-    def __init__(self, particles, dem):
+class PhaseRows:
+    """The rows of one phase's particles; with ``dem`` (the soil's solver) its list rows too."""
+
+    def __init__(self, particles, dem=None):
         p, self.dem = particles, dem
         self.n = p.count
         self.slot = {"x": p.x, "v": p.v, "active": p.active, "saturation": p.saturation}
         self.slot.update(p.fields)
-        self.slot.update({"x_build": dem.x_build, "wall_mask": dem.wall_mask,
-                          "nbridge0": dem.nbridge[0], "nbridge1": dem.nbridge[1]})
-        self.slot_strided = {"wall_xi": (dem.wall_xi, dem.n_wall)}
-        self.listed = {"count": (dem.count[0], 1), "entry": (dem.entry[0], dem.capacity),
-                       "xi_h": (dem.xi_h[0], dem.capacity)}
-        if dem.params.cohesion:
-            self.listed.update({"bvol": (dem.bvol[0], dem.capacity), "bforce": (dem.bforce[0], dem.capacity)})
+        self.slot_strided, self.listed = {}, {}
+        if dem is not None:
+            self.slot.update({"x_build": dem.x_build, "wall_mask": dem.wall_mask,
+                              "nbridge0": dem.nbridge[0], "nbridge1": dem.nbridge[1]})
+            self.slot_strided = {"wall_xi": (dem.wall_xi, dem.n_wall)}
+            self.listed = {"count": (dem.count[0], 1), "entry": (dem.entry[0], dem.capacity),
+                           "xi_h": (dem.xi_h[0], dem.capacity)}
+            if dem.params.cohesion:
+                self.listed.update({"bvol": (dem.bvol[0], dem.capacity), "bforce": (dem.bforce[0], dem.capacity)})
         self.device = p.x.device
 
     def names(self):

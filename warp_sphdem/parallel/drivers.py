@@ -1,0 +1,23 @@
+"""Which multi-rank driver a scene gets, or why it has none."""
+
+from __future__ import annotations
+
+from warp_sphdem.scene.config import SceneError
+
+__all__ = ["driver_for"]
+
+
+def driver_for(sim):
+    """The soil's :class:`~.dem_domain.DemDomain` for a scene of DEM soil alone; else a SceneError that
+    names what runs across ranks."""
+    from warp_sphdem.solvers.dem import DemSolver
+
+    soil = sim.solvers.get("soil")
+    if sim.water is None and isinstance(soil, DemSolver) and sim.supply is None:
+        from warp_sphdem.parallel.dem_domain import DemDomain
+
+        return DemDomain(sim)
+    from warp_sphdem.parallel.comm import communicator
+
+    raise SceneError(f"{sim.scene.scene.name}: running on {communicator().Get_size()} MPI ranks needs a scene of "
+                     f"DEM soil alone (no water, modules.dem = true); run this scene on one rank")

@@ -1,0 +1,143 @@
+"""One phase split into slabs of equal active-particle count along an axis: ownership, ghosts, migration.
+
+Every rank holds the phase's arrays in the same slots (:mod:`.rows`) and works on a part: it *owns* the
+particles in its slab and holds *ghost* copies of the particles of other slabs within ``halo`` of it; every
+other slot is masked on that rank (``active = 0``, parked far away), so grids, lists and integrators skip
+it. :meth:`Slabs.exchange` (once per outer step) sends the full rows of the owned particles that left the
+slab to their new owner and every owned particle within another slab's halo to that rank as a ghost, in one
+exchange; :meth:`Slabs.refresh` updates the ghosts between stages; :meth:`Slabs.gather` puts every owner's
+rows on every rank (the host-synchronised points: guard checks, frames, checkpoints), after which the next
+:meth:`Slabs.decompose` draws the slabs again (the load rebalanced).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from warp_sphdem.parallel.comm import exchange
+
+__all__ = ["Slabs", "FAR"]
+
+FAR = 1.0e15  # m: where a masked slot is parked (no grid cell, no contact; its square stays finite)
+
+
+class Slabs:
+    def __init__(self, comm, rows, axis: int, halo: float, ghost_fields):
+        self.comm, self.rank, self.size = comm, comm.Get_rank(), comm.Get_size()
+        self.rows, self.axis, self.halo, self.ghost_fields = rows, int(axis), float(halo), tuple(ghost_fields)
+        self.n = rows.n
+        self.edges = np.zeros(self.size - 1)
+        self.owned = np.zeros(self.n, bool)
+        self.present = np.ones(self.n, bool)
+        self.sends = [np.zeros(0, np.int64)] * self.size
+        self.migrated = 0
+
+    def from_rank0(self):
+        """Every rank takes rank 0's rows (the set-up ran on every rank; on a GPU its atomic sums may round
+        differently from rank to rank)."""
+        ids = np.arange(self.n)
+        with exchange("set-up broadcast"):
+            rows = self.comm.bcast(self.rows.get(ids) if self.rank == 0 else None, root=0)
+        if self.rank != 0:
+            self.rows.put(ids, rows)
+
+    def _x_axis(self, ids=None) -> np.ndarray:
+        x = self.rows.slot["x"].numpy()[: self.n, self.axis]
+        return np.nan_to_num(x if ids is None else x[ids])
+
+    def _owner_of(self, xa: np.ndarray) -> np.ndarray:
+        return np.searchsorted(self.edges, xa, side="right")
+
+    def _arrived(self, ids):
+        if "x_build" in self.rows.slot:  # the DEM's list: a new partner or owner rebuilds it (history kept)
+            self.rows.set("x_build", ids, FAR)
+
+    def decompose(self):
+        """Slabs of equal active-particle count, drawn from the whole phase (every rank holds it here)."""
+        xa = self._x_axis()
+        act = self.rows.slot["active"].numpy()[: self.n] != 0
+        c = xa[act] if act.any() else xa
+        self.edges = (np.quantile(c, np.arange(1, self.size) / self.size) if len(c)
+                      else np.zeros(self.size - 1))
+        self.owned = self._owner_of(xa) == self.rank
+        self.present = np.ones(self.n, bool)
+        self.exchange()
+        self._arrived(np.flatnonzero(self.present))  # new slabs
+
+    def _near(self, xa: np.ndarray) -> list:
+        """Per rank, which of the positions ``xa`` lie within the halo of its slab."""
+        lo = np.concatenate([[-np.inf], self.edges]) - self.halo
+        hi = np.concatenate([self.edges, [np.inf]]) + self.halo
+        return [(xa >= lo[s]) & (xa < hi[s]) for s in range(self.size)]
+
+    def _ghost_sends(self) -> list:
+        ids = np.flatnonzero(self.owned)
+        near = self._near(self._x_axis(ids))
+        return [ids[near[s]] if s != self.rank else np.zeros(0, np.int64) for s in range(self.size)]
+
+    def exchange(self):
+        """Migration and ghosts in one exchange: the full rows of the owned particles that left the slab go
+        to their new owner, and every owned particle (leaving ones included) goes as a ghost to each other
+        rank, but the new owner, whose halo holds it; one that left stays a ghost where it came from while it
+        is within that halo. Every rank so ends with its new owned set and, once each, the particles of
+        other slabs within its halo."""
+        ids = np.flatnonzero(self.owned)
+        xa = self._x_axis(ids)
+        dest, near = self._owner_of(xa), self._near(xa)
+        empty = np.zeros(0, np.int64)
+        payload = []
+        for s in range(self.size):
+            mig = ids[dest == s] if s != self.rank else empty
+            gho = ids[near[s] & (dest != s)] if s != self.rank else empty
+            payload.append((mig, self.rows.get(mig), gho, self.rows.get(gho, self.ghost_fields))
+                           if len(mig) or len(gho) else None)
+        with exchange("migration and ghost exchange"):
+            got = [g for g in self.comm.alltoall(payload) if g is not None]
+        leaving = dest != self.rank
+        self.owned[ids[leaving]] = False
+        present = self.owned.copy()
+        present[ids[leaving & near[self.rank]]] = True
+        for mig, mrows, gho, grows in got:
+            self.rows.put(mig, mrows)
+            self.owned[mig] = True
+            present[mig] = True
+            self._arrived(mig)
+            self.migrated += len(mig)
+            self.rows.put(gho, grows)
+            present[gho] = True
+        self._mask(present)
+        self.sends = self._ghost_sends()
+
+    def _mask(self, present: np.ndarray):
+        """Slots that became present are new partners; those no longer present are masked and parked."""
+        self._arrived(np.flatnonzero(present & ~self.present))
+        left = np.flatnonzero(self.present & ~present)
+        self.rows.set("active", left, 0)
+        self.rows.set("x", left, FAR)
+        self.present = present
+
+    def refresh(self, fields, what: str = "ghost refresh"):
+        """The ghosts' ``fields`` from their owners."""
+        payload = [(idx, self.rows.get(idx, fields)) if len(idx) and s != self.rank else None
+                   for s, idx in enumerate(self.sends)]
+        with exchange(what):
+            got = self.comm.alltoall(payload)
+        for g in got:
+            if g is not None:
+                self.rows.put(*g)
+
+    def gather(self):
+        """Every owner's rows onto every rank: each then holds the whole phase, unmasked."""
+        ids = np.flatnonzero(self.owned)
+        with exchange("gather of the whole phase"):
+            got = self.comm.allgather((ids, self.rows.get(ids)))
+        for r, (idx, rows) in enumerate(got):
+            if r != self.rank:
+                self.rows.put(idx, rows)
+        self.present = np.ones(self.n, bool)
+
+    def stats(self) -> dict:
+        with exchange("statistics"):
+            migrated = self.comm.allreduce(int(self.migrated))
+        return {"axis": "xyz"[self.axis], "halo_m": self.halo, "migrations": migrated,
+                "slab_edges_m": [float(e) for e in self.edges]}
