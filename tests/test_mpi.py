@@ -16,6 +16,12 @@ outlet opened at 0.01 s, the largest position difference is 3e-8 m at 0.04 s and
 measured difference); later, a chaotic flow keeps only statistical agreement (the discharged mass at
 0.8 s differs by about 3 %, as two one-rank runs of slightly different packings do). The discharged mass
 up to 0.1 s, a count of retired grains times their masses, agrees exactly.
+
+Water (dam-break at ci): the ranks solve the PPE by Jacobi-CG on the host in float64 with dot products summed
+over ranks, where one rank runs it on the device in float32; both stop at |r| <= 1e-6 |b|, so the pressures
+differ within that tolerance and the iteration counts by at most one. The flow is not chaotic: the positions
+differ by 7e-9 m at 0.05 s and 2.5e-6 m at 0.15 s on 2 and 4 ranks (the spacing is 7.1e-3 m). The case runs to
+0.05 s and allows 1e-5 m (0.14 % of the spacing) and 1e-5 relative in the volume.
 """
 
 from __future__ import annotations
@@ -70,17 +76,17 @@ def run_scene(n: int, out: Path, *args, timeout: float = 180) -> subprocess.Comp
     return r
 
 
-def frames(path: Path) -> dict:
+def frames(path: Path, phase: str = "soil") -> dict:
     out = {}
     with h5py.File(path, "r") as f:
         for k in sorted(f["frames"]):
             g = f["frames"][k]
-            out[int(g.attrs["step"])] = {n: g["soil"][n][()] for n in g["soil"]}
+            out[int(g.attrs["step"])] = {n: g[phase][n][()] for n in g[phase]}
     return out
 
 
-def assert_same_run(a: Path, b: Path, *, tol: float = TOL):
-    fa, fb = frames(a / "frames.h5"), frames(b / "frames.h5")
+def assert_same_run(a: Path, b: Path, *, tol: float = TOL, phase: str = "soil"):
+    fa, fb = frames(a / "frames.h5", phase), frames(b / "frames.h5", phase)
     assert sorted(fa) == sorted(fb)
     for step in fa:
         x, y = fa[step], fb[step]
@@ -139,6 +145,23 @@ def test_wet_soil_carries_its_bridges(tmp_path):
     assert_same_run(tmp_path / "n1", tmp_path / "n2")
 
 
+@pytest.mark.parametrize("n", [2, 4])
+def test_dam_break_solves_the_pressure_across_ranks(tmp_path_factory, n):
+    import json
+
+    base = tmp_path_factory.getbasetemp() / "dam-break"
+    scene = ["dam-break", "--resolution", "ci", "--end-time", "0.05"]
+    if not (base / "n1" / "summary.json").exists():
+        run_scene(1, base / "n1", *scene)
+    run_scene(n, base / f"n{n}", *scene)
+    assert_same_run(base / "n1", base / f"n{n}", tol=1e-5, phase="water")
+    s1, sn = (json.loads((base / f"n{k}" / "summary.json").read_text()) for k in (1, n))
+    w1, wn = s1["solver_stats"]["water"], sn["solver_stats"]["water"]
+    assert wn["cg_unconverged_steps"] == 0 and abs(wn["cg_iterations_mean"] - w1["cg_iterations_mean"]) <= 1.0
+    assert abs(sn["metrics"]["volume_drift_rel"] - s1["metrics"]["volume_drift_rel"]) <= 1e-5
+    assert sn["solver_stats"]["parallel"]["ranks"] == n
+
+
 def test_one_rank_imports_no_mpi():
     """``mpiexec -n 1`` is the single-device path: no mpi4py, no driver."""
     code = ("import sys; from warp_sphdem import load_scene, Simulation; "
@@ -149,10 +172,11 @@ def test_one_rank_imports_no_mpi():
 
 
 def test_unsupported_scene_is_refused(tmp_path):
-    r = mpirun(2, ["-m", "warp_sphdem", "run", "dam-break", "--resolution", "ci", "--out", tmp_path / "r"],
+    r = mpirun(2, ["-m", "warp_sphdem", "run", "settling-sphere", "--resolution", "ci", "--out", tmp_path / "r"],
                timeout=180)
-    assert r.returncode != 0
-    assert "MPI ranks needs a scene of DEM soil alone" in r.stderr
+    assert r.returncode == 2
+    assert "MPI ranks needs a scene of DEM soil alone (modules.dem, no water) or water alone" in r.stderr
+    assert not (tmp_path / "r").exists()
 
 
 def test_checkpoint_of_two_ranks_resumes_on_one_and_four(runs, tmp_path):

@@ -8,8 +8,9 @@ __all__ = ["driver_for"]
 
 
 def driver_for(sim):
-    """The soil's :class:`~.dem_domain.DemDomain` for a scene of DEM soil alone; else a SceneError that
-    names what runs across ranks."""
+    """The soil's :class:`~.dem_domain.DemDomain` for a scene of DEM soil alone, the water's
+    :class:`~.water_domain.WaterDomain` for water alone; else a SceneError that names what runs across
+    ranks."""
     from warp_sphdem.solvers.dem import DemSolver
 
     soil = sim.solvers.get("soil")
@@ -17,7 +18,12 @@ def driver_for(sim):
         from warp_sphdem.parallel.dem_domain import DemDomain
 
         return DemDomain(sim)
+    if soil is None and sim.water is not None and "coupling" not in sim.solvers and sim.supply is None:
+        from warp_sphdem.parallel.water_domain import WaterDomain
+
+        return WaterDomain(sim)
     from warp_sphdem.parallel.comm import communicator
 
     raise SceneError(f"{sim.scene.scene.name}: running on {communicator().Get_size()} MPI ranks needs a scene of "
-                     f"DEM soil alone (no water, modules.dem = true); run this scene on one rank")
+                     f"DEM soil alone (modules.dem, no water) or water alone (modules.sph, no soil, no supply); run this "
+                     f"scene on one rank")

@@ -230,9 +230,10 @@ class IsphSolver(Solver):
         self._launch(pred.predict_velocity, [g, self.nl, self.prm, self.x_all, p.active, p.mass, f["porosity"],
                                              f["resistance"], p.v, f["density"], f["nu_t"], float(dt), self.v_star])
 
-    def stage_ppe(self, dt: float):
+    def stage_ppe(self, dt: float, solve=None):
         """Dirichlet rows; wall pressures (Adami et al. 2012 eq. 27) from the last solved P, taken before the
-        assembly zeroes the Dirichlet rows; b and K (eq. 19) in one walk over the list; CG."""
+        assembly zeroes the Dirichlet rows; b and K (eq. 19) in one walk over the list; CG. ``solve``
+        replaces ``PpeSystem.solve`` (same arguments): the solve across MPI ranks."""
         p, f, g = self.p, self.p.fields, self.grid.view
         wp.launch(ppek.mark_dirichlet, dim=self.n, inputs=[self.prm, p.active, f["free_surface"], self.fs_count,
                                                            self.pin, self.dirichlet], device=self.device)
@@ -246,7 +247,7 @@ class IsphSolver(Solver):
                                          f["density"], self.v_star, float(dt), self.dirichlet, self.have_p,
                                          self.wall_mode, self.wall_p, f["pressure"], self.rank_of,
                                          *self.ppe.assembly_outputs])
-        self.ppe.solve(self.slot_flag, self.slot_rank, self.perm, self.dirichlet, f["pressure"])
+        (solve or self.ppe.solve)(self.slot_flag, self.slot_rank, self.perm, self.dirichlet, f["pressure"])
         wp.launch(ppek.mark_pressure_known, dim=1, inputs=[self.have_p], device=self.device)
 
     def stage_corrector(self, dt: float):

@@ -1,0 +1,157 @@
+"""The water across ranks: ISPH slabs (:mod:`.slabs`) and the pressure Poisson equation solved across them.
+
+Halo. A rank computes every stage of the ISPH step (:mod:`warp_sphdem.solvers.isph`) for all the water it
+holds, and the values of its owned particles are exact when their whole chain of supports is present: the
+density (and free-surface flag) of a particle reads its neighbours within the kernel radius R, the
+predicted velocity reads their densities, a row of the PPE reads the predicted velocities: 3 R. The halo is
+3.5 R (the extra half for the motion of one step). The outer ghosts' values are wrong and unused: the next
+step's exchange overwrites them from their owners.
+
+PPE. Each rank assembles the system of the water it holds (``ppe_assemble``, as on one rank) and keeps
+the rows of its owned particles. Jacobi-preconditioned conjugate gradients run over those rows, on the
+host in float64: each iteration exchanges the search direction of the owned particles that are ghosts
+elsewhere (the halo exchange of the mat-vec) and sums the dot products over all ranks (``allreduce``); the
+stopping rule is one rank's, |r| <= ``water.ppe_tolerance`` |b| over the whole system. The multigrid
+preconditioner is not used across ranks (a rank-local cycle would change the iteration count per rank).
+The free-surface count and the pinned particle of a closed box are reduced before the PPE is assembled,
+and the pressures of the ghosts come from their owners before the corrector.
+
+At every guard check :meth:`WaterDomain.sync` gathers the whole phase onto every rank and reduces the guard
+flags and the overflow counters, as the soil's driver does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from warp_sphdem.kernels.solvers import pcg as pcgk
+from warp_sphdem.parallel.comm import communicator, exchange, transport
+from warp_sphdem.parallel.dem_domain import longest_axis, reduce_flags
+from warp_sphdem.parallel.rows import PhaseRows
+from warp_sphdem.parallel.slabs import Slabs
+
+__all__ = ["WaterDomain", "HALO_KERNEL_RADII"]
+
+HALO_KERNEL_RADII = 3.5
+
+
+class WaterDomain:
+    def __init__(self, sim):
+        self.comm = communicator()
+        self.size = self.comm.Get_size()
+        self.sim = sim
+        self.water = sim.solvers["water"]
+        rows = PhaseRows(sim.water)
+        self.slabs = Slabs(self.comm, rows, longest_axis(sim.scene), HALO_KERNEL_RADII * float(self.water.radius),
+                           rows.names())
+        self.decomposed = False
+        self.cg_iterations = 0
+        self.slabs.from_rank0()
+        if self.comm.Get_rank() == 0:
+            sim.log(f"{transport(str(sim.device))}; water split into {self.size} slabs along "
+                    f"{'xyz'[self.slabs.axis]} (halo {self.slabs.halo:.3g} m); PPE: Jacobi-CG across ranks")
+
+    def advance_phases(self, dt: float, substeps: int):
+        """One ISPH step on this rank's slab (host synchronisation at each exchange)."""
+        if not self.decomposed:
+            self.slabs.decompose()
+            self.decomposed = True
+        else:
+            self.slabs.exchange()
+        w = self.water
+        w.stage_neighbors()
+        w.stage_predictor(dt)
+        self._reduce_surface()
+        w.stage_ppe(dt, solve=self._solve)
+        self.slabs.refresh(("pressure",), "pressure exchange")
+        w.stage_corrector(dt)
+
+    def _reduce_surface(self):
+        from mpi4py import MPI
+
+        w = self.water
+        fs, pin = w.fs_count.numpy().astype(np.int32), w.pin.numpy().astype(np.int32)
+        out_fs, out_pin = np.empty_like(fs), np.empty_like(pin)
+        with exchange("free-surface reduction"):
+            self.comm.Allreduce(fs, out_fs, op=MPI.SUM)
+            self.comm.Allreduce(pin, out_pin, op=MPI.MIN)
+        w.fs_count.assign(out_fs)
+        w.pin.assign(out_pin)
+
+    def _sum(self, *values) -> np.ndarray:
+        from mpi4py import MPI
+
+        out = np.empty(len(values))
+        with exchange("CG reduction"):
+            self.comm.Allreduce(np.asarray(values, np.float64), out, op=MPI.SUM)
+        return out
+
+    def _halo(self, vec: np.ndarray, rank_of: np.ndarray):
+        """The owners' values of ``vec`` (rank space) at this rank's ghosts."""
+        sends = self.slabs.sends
+        payload = [(idx, vec[rank_of[idx]]) if len(idx) and s != self.slabs.rank else None
+                   for s, idx in enumerate(sends)]
+        with exchange("CG halo exchange"):
+            got = self.comm.alltoall(payload)
+        for g in got:
+            if g is not None:
+                vec[rank_of[g[0]]] = g[1]
+
+    def _solve(self, slot_flag, slot_rank, perm, dirichlet, pressure):
+        """Jacobi-PCG over the owned rows of the assembled system; P of the owned particles (the hook of
+        ``IsphSolver.stage_ppe``)."""
+        ppe = self.water.ppe
+        rank_of = self.water.rank_of.numpy()
+        own = rank_of[np.flatnonzero(self.slabs.owned)]
+        cols, vals = ppe.ell_cols.numpy()[:, own], ppe.ell_vals.numpy()[:, own].astype(np.float64)
+        vals[np.arange(cols.shape[0])[:, None] >= ppe.ell_len.numpy()[own][None, :]] = 0.0
+        diag = ppe.diag_r.numpy()[own].astype(np.float64)
+        inv_diag = ppe.inv_diag_r.numpy()[own].astype(np.float64)
+        b = ppe.rhs_r.numpy()[own].astype(np.float64)
+        x = ppe.x_r.numpy().astype(np.float64)
+        self._halo(x, rank_of)
+
+        def matvec(v):
+            return diag * v[own] + (vals * v[cols]).sum(axis=0)
+
+        r = b - matvec(x)
+        z = inv_diag * r
+        d = np.zeros_like(x)
+        d[own] = z
+        bb, rr, rz = self._sum(b @ b, r @ r, r @ z)
+        tol2 = (ppe.tol ** 2) * bb
+        it = 0
+        while rr > tol2 and it < ppe.maxiter:
+            self._halo(d, rank_of)
+            q = matvec(d)
+            alpha = rz / self._sum(d[own] @ q)[0]
+            x[own] += alpha * d[own]
+            r -= alpha * q
+            z = inv_diag * r
+            rr, rz_new = self._sum(r @ r, r @ z)
+            d[own] = z + (rz_new / rz) * d[own]
+            rz = rz_new
+            it += 1
+        self.cg_iterations += it
+        p = pressure.numpy()
+        p[perm.numpy()[own]] = x[own].astype(np.float32)
+        if not pressure.device.is_cpu:
+            pressure.assign(p)
+        rel = float(np.sqrt(rr / bb)) if bb > 0 else 0.0
+        wp.launch(pcgk.record_cg_host, dim=1, inputs=[int(it), rel, int(rr <= tol2), ppe.stats_i, ppe.stats_f],
+                  device=self.water.device)
+
+    def sync(self):
+        """The whole phase onto every rank; the guard flags and the overflow counters reduced."""
+        if self.decomposed:
+            self.slabs.gather()
+            self.decomposed = False
+        reduce_flags(self.comm, self.sim.status, (self.water.nl_overflow, self.water.ppe.overflow))
+
+    def stats(self) -> dict:
+        return {"ranks": self.size, **self.slabs.stats(), "ppe": "jacobi-cg across ranks"}
+
+    def after_load(self):
+        self.slabs.present = np.ones(self.slabs.n, bool)
+        self.decomposed = False
