@@ -17,7 +17,7 @@ measured difference); later, a chaotic flow keeps only statistical agreement (th
 0.8 s differs by about 3 %, as two one-rank runs of slightly different packings do). The discharged mass
 up to 0.1 s, a count of retired grains times their masses, agrees exactly.
 
-Water (dam-break at ci): the ranks solve the PPE by Jacobi-CG on the host in float64 with dot products summed
+Water (dam-break and ground-collapse at ci): the ranks solve the PPE by Jacobi-CG on the host in float64 with dot products summed
 over ranks, where one rank runs it on the device in float32; both stop at |r| <= 1e-6 |b|, so the pressures
 differ within that tolerance and the iteration counts by at most one. The flow is not chaotic: the positions
 differ by 7e-9 m at 0.05 s and 2.5e-6 m at 0.15 s on 2 and 4 ranks (the spacing is 7.1e-3 m). The case runs to
@@ -162,6 +162,26 @@ def test_dam_break_solves_the_pressure_across_ranks(tmp_path_factory, n):
     assert sn["solver_stats"]["parallel"]["ranks"] == n
 
 
+@pytest.mark.parametrize("n", [2, 4])
+def test_ground_collapse_couples_across_ranks(tmp_path_factory, n):
+    """Soil and water coupled, split by the same slabs: the same grains and water retired at every frame
+    (the discharged masses equal exactly) and the positions within the tolerances above (measured at ci to
+    0.1 s: 1.0e-5 m soil, 1.0e-6 m water; allowed 1e-4 m, 1 % of a grain, and 1e-5 m)."""
+    import json
+
+    base = tmp_path_factory.getbasetemp() / "ground-collapse"
+    scene = ["ground-collapse", "--resolution", "ci"]
+    if not (base / "n1" / "summary.json").exists():
+        run_scene(1, base / "n1", *scene)
+    run_scene(n, base / f"n{n}", *scene)
+    assert_same_run(base / "n1", base / f"n{n}", tol=1e-4, phase="soil")
+    assert_same_run(base / "n1", base / f"n{n}", tol=1e-5, phase="water")
+    m1, mn = (json.loads((base / f"n{k}" / "summary.json").read_text())["metrics"] for k in (1, n))
+    for key in ("discharged_soil_final_kg", "discharged_water_final_kg", "initial_soil_kg", "initial_water_kg"):
+        assert mn[key] == m1[key], key
+    assert abs(mn["surface_settlement_final_m"] - m1["surface_settlement_final_m"]) <= 1e-4
+
+
 def test_one_rank_imports_no_mpi():
     """``mpiexec -n 1`` is the single-device path: no mpi4py, no driver."""
     code = ("import sys; from warp_sphdem import load_scene, Simulation; "
@@ -172,10 +192,9 @@ def test_one_rank_imports_no_mpi():
 
 
 def test_unsupported_scene_is_refused(tmp_path):
-    r = mpirun(2, ["-m", "warp_sphdem", "run", "settling-sphere", "--resolution", "ci", "--out", tmp_path / "r"],
-               timeout=180)
+    r = mpirun(2, ["-m", "warp_sphdem", "run", "free-fall", "--out", tmp_path / "r"], timeout=180)
     assert r.returncode == 2
-    assert "MPI ranks needs a scene of DEM soil alone (modules.dem, no water) or water alone" in r.stderr
+    assert "MPI ranks needs a scene of DEM soil, water or both coupled, without a groundwater supply" in r.stderr
     assert not (tmp_path / "r").exists()
 
 

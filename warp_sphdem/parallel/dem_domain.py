@@ -49,16 +49,19 @@ def reduce_flags(comm, status, maxed=()):
 
 
 class DemDomain:
-    def __init__(self, sim):
+    """``halo`` (m) replaces the soil's own (a coupled scene's is wider); ``announce`` prints the start line."""
+
+    def __init__(self, sim, *, halo: float | None = None, announce: bool = True):
         self.comm = communicator()
         self.size = self.comm.Get_size()
         self.sim = sim
         self.dem = sim.solvers["soil"]
+        self.own_halo = 2.0 * float(self.dem.cell_size)
         self.slabs = Slabs(self.comm, PhaseRows(sim.soil, self.dem), longest_axis(sim.scene),
-                           2.0 * float(self.dem.cell_size), GHOST_FIELDS)
+                           halo or self.own_halo, GHOST_FIELDS)
         self.decomposed = False
         self.slabs.from_rank0()
-        if self.comm.Get_rank() == 0:
+        if announce and self.comm.Get_rank() == 0:
             sim.log(f"{transport(str(sim.device))}; soil split into {self.size} slabs along "
                     f"{'xyz'[self.slabs.axis]} (halo {self.slabs.halo:.3g} m)")
 
@@ -69,6 +72,10 @@ class DemDomain:
             self.decomposed = True
         else:
             self.slabs.exchange()
+        self.substeps(dt, substeps)
+
+    def substeps(self, dt: float, substeps: int):
+        """The DEM sub-steps, the ghosts refreshed between them."""
         for k in range(substeps):
             if k:
                 self.slabs.refresh(SUBSTEP_FIELDS)

@@ -9,8 +9,8 @@ __all__ = ["driver_for"]
 
 def driver_for(sim):
     """The soil's :class:`~.dem_domain.DemDomain` for a scene of DEM soil alone, the water's
-    :class:`~.water_domain.WaterDomain` for water alone; else a SceneError that names what runs across
-    ranks."""
+    :class:`~.water_domain.WaterDomain` for water alone, :class:`~.coupled_domain.CoupledDomain` for both
+    coupled; else a SceneError that names what runs across ranks."""
     from warp_sphdem.solvers.dem import DemSolver
 
     soil = sim.solvers.get("soil")
@@ -18,6 +18,11 @@ def driver_for(sim):
         from warp_sphdem.parallel.dem_domain import DemDomain
 
         return DemDomain(sim)
+    if (isinstance(soil, DemSolver) and sim.water is not None and "coupling" in sim.solvers
+            and sim.supply is None):
+        from warp_sphdem.parallel.coupled_domain import CoupledDomain
+
+        return CoupledDomain(sim)
     if soil is None and sim.water is not None and "coupling" not in sim.solvers and sim.supply is None:
         from warp_sphdem.parallel.water_domain import WaterDomain
 
@@ -25,5 +30,4 @@ def driver_for(sim):
     from warp_sphdem.parallel.comm import communicator
 
     raise SceneError(f"{sim.scene.scene.name}: running on {communicator().Get_size()} MPI ranks needs a scene of "
-                     f"DEM soil alone (modules.dem, no water) or water alone (modules.sph, no soil, no supply); run this "
-                     f"scene on one rank")
+                     f"DEM soil, water or both coupled, without a groundwater supply; run this scene on one rank")

@@ -16,9 +16,14 @@ import numpy as np
 
 from warp_sphdem.parallel.comm import exchange
 
-__all__ = ["Slabs", "FAR"]
+__all__ = ["Slabs", "FAR", "equal_count_edges"]
 
 FAR = 1.0e15  # m: where a masked slot is parked (no grid cell, no contact; its square stays finite)
+
+
+def equal_count_edges(xa: np.ndarray, size: int) -> np.ndarray:
+    """The ``size - 1`` inner slab edges that split the coordinates ``xa`` into equal counts."""
+    return np.quantile(xa, np.arange(1, size) / size) if len(xa) else np.zeros(size - 1)
 
 
 class Slabs:
@@ -52,13 +57,17 @@ class Slabs:
         if "x_build" in self.rows.slot:  # the DEM's list: a new partner or owner rebuilds it (history kept)
             self.rows.set("x_build", ids, FAR)
 
-    def decompose(self):
-        """Slabs of equal active-particle count, drawn from the whole phase (every rank holds it here)."""
-        xa = self._x_axis()
+    def active_positions(self) -> np.ndarray:
+        """The active particles' coordinates along the axis (every rank holds the whole phase here)."""
         act = self.rows.slot["active"].numpy()[: self.n] != 0
-        c = xa[act] if act.any() else xa
-        self.edges = (np.quantile(c, np.arange(1, self.size) / self.size) if len(c)
-                      else np.zeros(self.size - 1))
+        return self._x_axis()[act]
+
+    def decompose(self, edges=None):
+        """Slabs of equal active-particle count, drawn from the whole phase (every rank holds it here), or
+        the given inner ``edges`` (a coupled scene splits both phases alike)."""
+        xa = self._x_axis()
+        self.edges = np.asarray(edges) if edges is not None else equal_count_edges(self.active_positions(),
+                                                                                      self.size)
         self.owned = self._owner_of(xa) == self.rank
         self.present = np.ones(self.n, bool)
         self.exchange()

@@ -37,18 +37,21 @@ HALO_KERNEL_RADII = 3.5
 
 
 class WaterDomain:
-    def __init__(self, sim):
+    """``halo`` (m) replaces the water's own (a coupled scene's is wider); ``announce`` prints the start line."""
+
+    def __init__(self, sim, *, halo: float | None = None, announce: bool = True):
         self.comm = communicator()
         self.size = self.comm.Get_size()
         self.sim = sim
         self.water = sim.solvers["water"]
         rows = PhaseRows(sim.water)
-        self.slabs = Slabs(self.comm, rows, longest_axis(sim.scene), HALO_KERNEL_RADII * float(self.water.radius),
-                           rows.names())
+        self.own_halo = HALO_KERNEL_RADII * float(self.water.radius)
+        self.slabs = Slabs(self.comm, rows, longest_axis(sim.scene), halo or self.own_halo, rows.names())
         self.decomposed = False
         self.cg_iterations = 0
         self.slabs.from_rank0()
-        if self.comm.Get_rank() == 0:
+        self._mass_from_rank0()
+        if announce and self.comm.Get_rank() == 0:
             sim.log(f"{transport(str(sim.device))}; water split into {self.size} slabs along "
                     f"{'xyz'[self.slabs.axis]} (halo {self.slabs.halo:.3g} m); PPE: Jacobi-CG across ranks")
 
@@ -59,6 +62,17 @@ class WaterDomain:
             self.decomposed = True
         else:
             self.slabs.exchange()
+        self.step(dt)
+
+    def _mass_from_rank0(self):
+        """The water masses (fitted to the settled bed at set-up in a coupled scene) are rank 0's."""
+        m = self.water.p.mass
+        with exchange("set-up broadcast"):
+            h = self.comm.bcast(m.numpy() if self.comm.Get_rank() == 0 else None, root=0)
+        m.assign(h)
+
+    def step(self, dt: float):
+        """The ISPH stages on the water this rank holds, the PPE solved across ranks."""
         w = self.water
         w.stage_neighbors()
         w.stage_predictor(dt)
