@@ -1,4 +1,4 @@
-"""Strong and weak scaling of ``mpiexec -n N warp-sphdem run`` (DEM soil across ranks).
+"""Strong and weak scaling of ``mpiexec -n N warp-sphdem run`` (a scene across ranks).
 
 Strong scaling runs one scene on 1, 2, 4 ... ranks; weak scaling stretches the scene along x by the rank
 count, so that every rank holds the same number of grains. Each run's time is the stepping wall time of its
@@ -7,6 +7,7 @@ with ``cpu`` as its device; with GPUs each rank takes ``cuda:<local rank>``, so 
 on a several-GPU host. Speed-up = t(1) / t(N); efficiency = speed-up / N (strong) or t(1) / t(N) (weak).
 
     python tools/mpi_scaling.py --ranks 1,2,4                    # both, ground-collapse-dry at ci
+    python tools/mpi_scaling.py --mode strong --scene ground-collapse --end-time 0.1
     python tools/mpi_scaling.py --mode weak --resolution coarse --end-time 0.02 --json scaling.json
 """
 
@@ -81,7 +82,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ranks", default="1,2,4", help="rank counts, comma-separated, starting with the baseline")
     ap.add_argument("--mode", choices=("strong", "weak", "both"), default="both")
     ap.add_argument("--scene", default="ground-collapse-dry", help="scene of the strong runs (DEM soil alone)")
-    ap.add_argument("--resolution", default="ci", choices=sorted(WEAK_BOX))
+    ap.add_argument("--resolution", default="ci", help=f"preset of the runs (weak scaling: {', '.join(WEAK_BOX)})")
     ap.add_argument("--end-time", type=float, default=0.03, help="simulated time of each run, s")
     ap.add_argument("--device", default=None, help="one device for every rank (default: each rank its own)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override (repeatable)")
@@ -93,8 +94,9 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="mpi-scaling-") as tmp:
         work = Path(tmp)
         for mode in (("strong", "weak") if args.mode == "both" else (args.mode,)):
-            if mode == "weak" and args.scene != "ground-collapse-dry":
-                sys.exit("mpi_scaling: weak scaling stretches ground-collapse-dry; leave --scene out")
+            if mode == "weak" and (args.scene != "ground-collapse-dry" or args.resolution not in WEAK_BOX):
+                sys.exit(f"mpi_scaling: weak scaling stretches ground-collapse-dry at {' or '.join(WEAK_BOX)}; "
+                         f"leave --scene out")
             rows = [run_once(n, args, weak_overrides(n, args.resolution) if mode == "weak" else [], work)
                     for n in ranks]
             print(table(mode, rows), flush=True)
