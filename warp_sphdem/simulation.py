@@ -258,7 +258,7 @@ class Simulation:
     def check_guard(self) -> GuardTrip | None:
         """Each solver's own checks (e.g. a DEM contact-slot overflow raises a SceneError naming the key),
         then the guard flags (one host synchronisation). On several ranks, every rank first gathers the
-        whole state and the flags are reduced (:meth:`warp_sphdem.parallel.dem_domain.DemDomain.sync`)."""
+        whole state and the flags are reduced (the driver's ``sync``, :mod:`warp_sphdem.parallel`)."""
         if self.parallel is not None:
             self.parallel.sync()
         for solver in self.solvers.values():

@@ -54,7 +54,7 @@ def transport(device: str) -> str:
     from mpi4py import MPI
 
     lib = MPI.Get_library_version().strip().splitlines()[0]
-    where = "host buffers" if device == "cpu" else "host staging (pinned copies of device arrays)"
+    where = "host buffers" if device == "cpu" else "host staging (device arrays copied through host memory)"
     return f"{world().size} MPI ranks ({lib}); transport: {where}"
 
 
