@@ -24,6 +24,8 @@ import h5py
 import numpy as np
 import warp as wp
 
+from warp_sphdem.parallel import barrier, is_writer
+
 __all__ = ["save_checkpoint", "load_checkpoint", "restore_checkpoint", "prune_frames", "Snapshot", "FORMAT"]
 
 FORMAT = "warp-sphdem-checkpoint/1"
@@ -43,6 +45,8 @@ def _fsync_dir(folder: Path):
 
 
 def _write(path: Path, arrays: dict, attrs: dict):
+    if not is_writer():  # several ranks hold the same gathered state: rank 0 writes it
+        return
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with h5py.File(tmp, "w") as f:
@@ -120,8 +124,16 @@ def prune_frames(path: Path, step: int, *, log=print) -> int:
     """Drop the frames of ``frames.h5`` written after ``step`` (the resumed checkpoint); returns how many.
     A file that cannot be opened (killed while HDF5 metadata was being written) is kept aside as
     ``frames.h5.damaged`` and the run's frames restart at the checkpoint; one locked by another process is
-    left as it is and the resume stops (SceneError: exit 2)."""
-    path = Path(path)
+    left as it is and the resume stops (SceneError: exit 2). On several ranks rank 0 alone changes the file,
+    while no other rank reads it (HDF5 locks the file)."""
+    barrier()
+    try:
+        return _prune_frames(Path(path), step, log) if is_writer() else 0
+    finally:
+        barrier()
+
+
+def _prune_frames(path: Path, step: int, log) -> int:
     if not path.exists():
         return 0
     try:

@@ -23,6 +23,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from warp_sphdem.parallel import barrier, is_writer
+
 __all__ = ["FrameWriter", "read_frames", "write_json_atomic"]
 
 FORMAT = "warp-sphdem-frames/1"
@@ -31,16 +33,22 @@ FORMAT = "warp-sphdem-frames/1"
 class FrameWriter:
     def __init__(self, path: Path, scene_name: str, *, append: bool = False):
         self.path = Path(path)
-        if not append or not self.path.exists():
+        if is_writer() and (not append or not self.path.exists()):  # several ranks: rank 0 writes the file
             with h5py.File(self.path, "w") as f:
                 f.attrs["format"] = FORMAT
                 f.attrs["scene"] = scene_name
                 f.attrs["units"] = "SI"
                 f.create_group("frames")
-        with h5py.File(self.path, "r") as f:
-            self.count = len(f["frames"])
+        self.count = 0
+        if self.path.exists() and (append or is_writer()):
+            with h5py.File(self.path, "r") as f:
+                self.count = len(f["frames"])
+        barrier()  # every rank has counted the frames before rank 0 appends (HDF5 locks the file)
 
     def write(self, time: float, step: int, fields: dict) -> int:
+        if not is_writer():
+            self.count += 1
+            return self.count - 1
         with h5py.File(self.path, "a") as f:
             g = f["frames"].create_group(f"{self.count:06d}")
             g.attrs["time"] = float(time)
@@ -66,6 +74,8 @@ def read_frames(path: Path):
 
 
 def write_json_atomic(path: Path, obj):
+    if not is_writer():
+        return
     path = Path(path)
     tmp = path.with_suffix(path.suffix + ".tmp")
     with open(tmp, "w") as fh:
