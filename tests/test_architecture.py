@@ -25,7 +25,7 @@ LAYERS = (
     ("scene", ("warp_sphdem.scene",)),
     ("model", ("warp_sphdem.model", "warp_sphdem.state")),
     ("solvers", ("warp_sphdem.solvers", "warp_sphdem.neighbors", "warp_sphdem.guard", "warp_sphdem.cohesion")),
-    ("simulation", ("warp_sphdem.simulation",)),
+    ("simulation", ("warp_sphdem.simulation", "warp_sphdem.parallel")),
     ("io", ("warp_sphdem.io", "warp_sphdem.metrics")),
     ("runner", ("warp_sphdem.runner", "warp_sphdem.run_watch", "warp_sphdem.run_report", "warp_sphdem.run_resume")),
     # what the CLI runs beside a scene: benchmarks and the validation suite (they drive runs)

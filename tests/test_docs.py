@@ -21,7 +21,7 @@ TOOLS = sorted((ROOT / "tools").glob("*.py"))
 ALWAYS_KEPT = {"tradeoff.json", "tradeoff.png", "tradeoff.md", "ARCHITECTURE.md"}
 DOC_FILE = re.compile(r"[\w.+-]+\.(?:json|png|md|csv|txt|svg|jpg)")
 SETUP_RUN = "pip install . && warp-sphdem run ground-collapse"
-SETUP_TEST = 'pip install ".[test]" && python -m pytest -q'
+SETUP_TEST = 'pip install ".[test,mpi]" && python -m pytest -q'
 
 
 def _env():
