@@ -10,7 +10,8 @@ past every cell: no walk sees them.
 Cell ranges come from a histogram and an exclusive scan, so every cell, empty or not, has
 ``cell_start[c] <= cell_end[c] == cell_start[c + 1]``: the three x-adjacent cells of a row form one
 contiguous range of sorted slots, and a walk over the 27 cells around a point reads 9 row ranges. The walk
-is written once, as a query in the style of Warp's ``hash_grid_query``::
+is written once, as a query in the style of Warp's ``hash_grid_query``, and every kernel that walks the
+cells around a point (here, in the solvers, the coupling and the supply) goes through it::
 
     q = grid_query(grid, x)
     while True:
@@ -53,19 +54,9 @@ def grid_cell(grid: Grid, x: wp.vec3):
 
 
 @wp.func
-def grid_cell_id(grid: Grid, c: wp.vec3i, dx: int, dy: int, dz: int):
-    """Linear id of cell c + (dx, dy, dz), or -1 outside the grid."""
-    x = c[0] + dx
-    y = c[1] + dy
-    z = c[2] + dz
-    if x < 0 or y < 0 or z < 0 or x >= grid.dims[0] or y >= grid.dims[1] or z >= grid.dims[2]:
-        return -1
-    return (z * grid.dims[1] + y) * grid.dims[0] + x
-
-
-@wp.func
 def grid_row_range(grid: Grid, c: wp.vec3i, dy: int, dz: int):
-    """Sorted-slot range [start, end) of cells (c.x-1 .. c.x+1, c.y+dy, c.z+dz), clipped to the grid."""
+    """Sorted-slot range [start, end) of cells (c.x-1 .. c.x+1, c.y+dy, c.z+dz), clipped to the grid: the
+    row step of :func:`grid_query_next`, which every walk goes through."""
     y = c[1] + dy
     z = c[2] + dz
     if y < 0 or z < 0 or y >= grid.dims[1] or z >= grid.dims[2]:

@@ -143,3 +143,18 @@ def test_grid_walk_visits_rows_in_dz_dy_order_and_slots_in_sorted_order():
         expect = [j for j, dd in zip(walk, (d * d).sum(1)) if dd < np.float32(r * r)]
         assert list(nbr[: count[slot], slot]) == expect
     assert count.min() >= 1 and count.max() > 5  # itself, and a real neighbourhood
+
+
+def test_the_grid_walk_is_written_once():
+    """Every kernel that walks the cells around a point goes through the grid query, so the visiting order
+    (and with it every sum) is defined in one place: only kernels/neighbors.py maps a point to its cell,
+    reads a row of cells or spells out a loop over the neighbouring cells."""
+    import re
+    from pathlib import Path
+
+    kernels = Path(__file__).resolve().parents[1] / "kernels"
+    cell_loop = re.compile(r"grid_row_range|grid_cell\(|\.cell_(start|end)\[|for d[xyz] in ")
+    hand_written = [str(p.relative_to(kernels)) for p in sorted(kernels.rglob("*.py"))
+                    if p.name != "neighbors.py" or p.parent != kernels
+                    if cell_loop.search(p.read_text())]
+    assert hand_written == []

@@ -25,7 +25,7 @@ fraction only (the porosity carries it), so fluid and grains together feel -grad
 import warp as wp
 
 from warp_sphdem.kernels.guard import Boundary, face_open, in_outlet
-from warp_sphdem.kernels.neighbors import Grid, grid_cell, grid_row_range
+from warp_sphdem.kernels.neighbors import Grid, grid_query, grid_query_next
 from warp_sphdem.kernels.solvers.closures import drag_coefficient_per_solid, inertial_coefficient, particle_drag
 from warp_sphdem.kernels.solvers.isph.kernel import bspline_w, grad_w
 
@@ -72,23 +72,23 @@ def solid_fraction(soil_grid: Grid, bnd: Boundary, xs: wp.array(dtype=wp.vec3), 
     phi = float(0.0)
     vsum = wp.vec3(0.0, 0.0, 0.0)
     for combo in range(8):
-        q = xj
+        y = xj  # the point itself, then its mirror images across the walls within reach
         ok = int(1)
         if combo != 0:
-            q, ok = mirror_point(bnd, xj, reach, combo)
+            y, ok = mirror_point(bnd, xj, reach, combo)
         if ok != 0:
-            c = grid_cell(soil_grid, q)
-            for dz in range(-1, 2):
-                for dy in range(-1, 2):
-                    rng = grid_row_range(soil_grid, c, dy, dz)
-                    for k in range(rng[0], rng[1]):
-                        i = soil_grid.sorted_ids[k]
-                        d = xs[i] - q
-                        r2 = wp.dot(d, d)
-                        if r2 < support2:
-                            w = sphere_volume(rs[i]) * bspline_w(wp.sqrt(r2), h)
-                            phi += w
-                            vsum += w * vs[i]
+            q = grid_query(soil_grid, y)
+            while True:
+                q = grid_query_next(soil_grid, q)
+                i = q.index
+                if i < 0:
+                    break
+                d = xs[i] - y
+                r2 = wp.dot(d, d)
+                if r2 < support2:
+                    w = sphere_volume(rs[i]) * bspline_w(wp.sqrt(r2), h)
+                    phi += w
+                    vsum += w * vs[i]
     return phi, vsum
 
 
@@ -236,30 +236,30 @@ def fluid_at_soil(
     # linear least squares P(x) ~ a + G . (x - x_i): normal equations in the basis [1, (x - x_i)/h]
     mm = wp.mat44(0.0)
     mb = wp.vec4(0.0)
-    c = grid_cell(water_grid, xi)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            rng = grid_row_range(water_grid, c, dy, dz)
-            for k in range(rng[0], rng[1]):
-                j = water_grid.sorted_ids[k]
-                if active_f[j] != 0:
-                    d = xf[j] - xi
-                    r2 = wp.dot(d, d)
-                    if r2 < support2:
-                        ej = eps_f[j]
-                        vj = mf[j] / (ej * prm.rho_f)
-                        w = vj * bspline_w(wp.sqrt(r2), h)
-                        pj = pf[j]
-                        s += w
-                        u += w * vf[j] / ej  # intrinsic velocity from the Darcy velocity v_bar = eps v
-                        e += w * ej
-                        p0 += w * pj
-                        gw = grad_w(-d, h)  # x_ij = x_i - x_j = -d
-                        gd += (vj * pj) * gw
-                        gsum += vj * gw
-                        q = wp.vec4(1.0, d[0] * inv_h, d[1] * inv_h, d[2] * inv_h)
-                        mm += w * wp.outer(q, q)
-                        mb += (w * pj) * q
+    q = grid_query(water_grid, xi)
+    while True:
+        q = grid_query_next(water_grid, q)
+        j = q.index
+        if j < 0:
+            break
+        if active_f[j] != 0:
+            d = xf[j] - xi
+            r2 = wp.dot(d, d)
+            if r2 < support2:
+                ej = eps_f[j]
+                vj = mf[j] / (ej * prm.rho_f)
+                w = vj * bspline_w(wp.sqrt(r2), h)
+                pj = pf[j]
+                s += w
+                u += w * vf[j] / ej  # intrinsic velocity from the Darcy velocity v_bar = eps v
+                e += w * ej
+                p0 += w * pj
+                gw = grad_w(-d, h)  # x_ij = x_i - x_j = -d
+                gd += (vj * pj) * gw
+                gsum += vj * gw
+                basis = wp.vec4(1.0, d[0] * inv_h, d[1] * inv_h, d[2] * inv_h)
+                mm += w * wp.outer(basis, basis)
+                mb += (w * pj) * basis
     shepard[i] = s
     saturation[i] = saturation_from_shepard(s, prm.sat_lo, prm.sat_hi)
     if s <= 0.0:
@@ -306,18 +306,18 @@ def reaction_on_fluid(
     support2 = 4.0 * h * h
     vj = mf[j] / (eps_f[j] * rho_f)
     f = wp.vec3(0.0, 0.0, 0.0)
-    c = grid_cell(soil_grid, xj)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            rng = grid_row_range(soil_grid, c, dy, dz)
-            for k in range(rng[0], rng[1]):
-                i = soil_grid.sorted_ids[k]
-                si = shepard[i]
-                if active_s[i] != 0 and si > 0.0:
-                    d = xs[i] - xj
-                    r2 = wp.dot(d, d)
-                    if r2 < support2:
-                        f -= drag[i] * (vj * bspline_w(wp.sqrt(r2), h) / si)
+    q = grid_query(soil_grid, xj)
+    while True:
+        q = grid_query_next(soil_grid, q)
+        i = q.index
+        if i < 0:
+            break
+        si = shepard[i]
+        if active_s[i] != 0 and si > 0.0:
+            d = xs[i] - xj
+            r2 = wp.dot(d, d)
+            if r2 < support2:
+                f -= drag[i] * (vj * bspline_w(wp.sqrt(r2), h) / si)
     force_on_fluid[j] = f
     resistance[j] = -f / mf[j]
 

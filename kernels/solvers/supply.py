@@ -24,7 +24,7 @@ import warp as wp
 
 from warp_sphdem.kernels.solvers.coupling import solid_fraction
 from warp_sphdem.kernels.guard import OUTLET_CLOSING, Boundary
-from warp_sphdem.kernels.neighbors import Grid, grid_cell, grid_row_range
+from warp_sphdem.kernels.neighbors import Grid, grid_query, grid_query_next
 from warp_sphdem.kernels.solvers.isph.kernel import bspline_w
 
 
@@ -159,25 +159,25 @@ def supply_fill(
     vol = float(0.0)  # sum (m_j / rho_j) W: Shepard weights for the porosity there
     eps_vol = float(0.0)
     wall_w = float(0.0)  # sum W over the wall particles
-    c = grid_cell(g, xs)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            rng = grid_row_range(g, c, dy, dz)
-            for k in range(rng[0], rng[1]):
-                j = g.sorted_ids[k]
-                d = x_all[j] - xs
-                r2 = wp.dot(d, d)
-                w = bspline_w(wp.sqrt(r2), prm.h)
-                if j < prm.n_fluid:
-                    if active[j] != 0:
-                        if r2 < r_free2:
-                            return
-                        rho_w += mass[j] * w
-                        vj = mass[j] / wp.max(density[j], 1.0e-6) * w
-                        vol += vj
-                        eps_vol += vj * porosity[j]
-                else:
-                    wall_w += w
+    q = grid_query(g, xs)
+    while True:
+        q = grid_query_next(g, q)
+        j = q.index
+        if j < 0:
+            break
+        d = x_all[j] - xs
+        r2 = wp.dot(d, d)
+        w = bspline_w(wp.sqrt(r2), prm.h)
+        if j < prm.n_fluid:
+            if active[j] != 0:
+                if r2 < r_free2:
+                    return
+                rho_w += mass[j] * w
+                vj = mass[j] / wp.max(density[j], 1.0e-6) * w
+                vol += vj
+                eps_vol += vj * porosity[j]
+        else:
+            wall_w += w
     eps_s = float(1.0)
     if prm.eps_from_soil != 0:
         eps_s = eps_site[s]

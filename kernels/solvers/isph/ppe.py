@@ -29,7 +29,7 @@ import warp as wp
 # forward only (halves compile time); max_unroll 1 as in kernels.neighbors
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
-from warp_sphdem.kernels.neighbors import Grid, NeighborList, grid_cell, grid_cell_id
+from warp_sphdem.kernels.neighbors import Grid, NeighborList, grid_query, grid_query_next
 from warp_sphdem.kernels.solvers.isph.kernel import (SphParams, bspline_w, divergence_pair, grad_w, inertial_coefficient,
                          laplacian_coefficient, wall_mass_seen, wall_pressure_offset)
 
@@ -111,25 +111,23 @@ def wall_pressure_extrapolate(
     r2max = prm.radius * prm.radius
     num = float(0.0)
     den = float(0.0)
-    c = grid_cell(grid, xw)
-    for dz in range(-1, 2):
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                cid = grid_cell_id(grid, c, dx, dy, dz)
-                if cid >= 0:
-                    for k in range(grid.cell_start[cid], grid.cell_end[cid]):
-                        j = grid.sorted_ids[k]
-                        if j < prm.n_fluid:
-                            if active[j] != 0:
-                                xj = x_all[j]
-                                xwj = xw - xj
-                                r2 = wp.dot(xwj, xwj)
-                                if r2 < r2max:
-                                    w = bspline_w(wp.sqrt(r2), prm.h)
-                                    off = wall_pressure_offset(xj, xw, nw, v_star[j], prm.gravity, prm.rho_f, dt,
-                                                               free_surface[j], porosity[j])
-                                    num += w * (pressure[j] + off)
-                                    den += w
+    q = grid_query(grid, xw)
+    while True:
+        q = grid_query_next(grid, q)
+        j = q.index
+        if j < 0:
+            break
+        if j < prm.n_fluid:
+            if active[j] != 0:
+                xj = x_all[j]
+                xwj = xw - xj
+                r2 = wp.dot(xwj, xwj)
+                if r2 < r2max:
+                    w = bspline_w(wp.sqrt(r2), prm.h)
+                    off = wall_pressure_offset(xj, xw, nw, v_star[j], prm.gravity, prm.rho_f, dt,
+                                               free_surface[j], porosity[j])
+                    num += w * (pressure[j] + off)
+                    den += w
     p = float(0.0)
     if den > 0.0:
         p = num / den
