@@ -336,3 +336,20 @@ def test_pending_entries_name_files():
     """A file renamed or removed takes its entry with it."""
     assert [p for _, p in PENDING if not (ROOT / p).is_file()] == []
     assert [c for c in PENDING_CYCLES if any(m not in modules() for m in c)] == []
+
+
+def test_every_package_folder_is_installed():
+    """pyproject.toml lists its packages by name (the kernels' folder maps onto warp_sphdem.kernels): every
+    folder with an __init__.py must be in that list, or the installed wheel lacks it."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = set()
+    for top, name in (("warp_sphdem", "warp_sphdem"), ("kernels", "warp_sphdem.kernels"),
+                      ("validation", "warp_sphdem.validation_cases")):
+        for init in (ROOT / top).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / top).parts
+            found.add(".".join((name,) + rel))
+    assert found <= listed, sorted(found - listed)
