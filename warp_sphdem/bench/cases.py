@@ -19,7 +19,7 @@ def solver_stats(sim) -> dict:
     """``<solver>_stats`` rows: each solver's scalar statistics."""
     row = {}
     for k, s in sim.solvers.items():
-        stats = s.stats() if hasattr(s, "stats") else {}
+        stats = s.stats()
         if stats:
             row[f"{k}_stats"] = {a: b for a, b in stats.items() if isinstance(b, (int, float, str, bool))}
     return row

@@ -46,8 +46,7 @@ def time_steps(sim, seconds: float, chunk: int | None = None, min_chunks: int = 
     sync(sim.device)
     first = time.perf_counter() - t0
     for s in sim.solvers.values():  # solver statistics (CG iterations) over the timed steps only
-        if hasattr(s, "reset_stats"):
-            s.reset_stats()
+        s.reset_stats()
     steps = 0
     t0 = time.perf_counter()
     wall = 0.0

@@ -41,6 +41,9 @@ class Solver:
         """Host-side statistics for ``summary.json`` (may synchronise; called per frame)."""
         return {}
 
+    def reset_stats(self) -> None:
+        """Start the accumulated statistics (e.g. CG iterations) afresh."""
+
     def state_arrays(self) -> dict:
         """Device arrays beyond the particles' that a checkpoint must hold to continue the run."""
         return {}
