@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -227,7 +226,6 @@ def summarise(case: str, knob: str, rows: list, finest: int) -> list:
     """Per setting: mean and spread of each quantity over the fills, error against its reference, cost."""
     qspec = CASES[case]["quantities"]
     out = []
-    ref = rows[finest]
     for r in rows:
         fills = [f for f in r["fills"] if f["status"] == "completed"]
         s = dict(label=r["label"], overrides=r["overrides"], fills=len(r["fills"]),

@@ -31,19 +31,17 @@ class CoupledDomain:
         reach = max(2.0 * float(soil.cell_size), 3.5 * float(water.radius)) + 2.0 * float(self.coupling.h)
         self.soil = DemDomain(sim, halo=reach, announce=False)
         self.water = WaterDomain(sim, halo=reach, announce=False)
-        self.decomposed = False
         if self.comm.Get_rank() == 0:
             sim.log(f"{transport(str(sim.device))}; soil and water split into {self.size} slabs along "
                     f"{'xyz'[self.soil.slabs.axis]} (halo {reach:.3g} m); PPE: Jacobi-CG across ranks")
 
     def advance_phases(self, dt: float, substeps: int):
         s, w = self.soil, self.water
-        if not self.decomposed:
+        if not s.slabs.decomposed:  # both phases by the same edges
             edges = equal_count_edges(np.concatenate([s.slabs.active_positions(), w.slabs.active_positions()]),
                                       self.size)
             s.slabs.decompose(edges)
             w.slabs.decompose(edges)
-            s.decomposed = w.decomposed = self.decomposed = True
         else:
             s.slabs.exchange()
             w.slabs.exchange()
@@ -53,10 +51,8 @@ class CoupledDomain:
         s.substeps(dt, substeps)
 
     def sync(self):
-        if self.decomposed:
-            self.soil.slabs.gather()
-            self.water.slabs.gather()
-            self.soil.decomposed = self.water.decomposed = self.decomposed = False
+        self.soil.slabs.gather()
+        self.water.slabs.gather()
         ws = self.water.water
         reduce_flags(self.comm, self.sim.status, (self.soil.dem.overflow, ws.nl_overflow, ws.ppe.overflow))
 
@@ -67,4 +63,3 @@ class CoupledDomain:
     def after_load(self):
         self.soil.after_load()
         self.water.after_load()
-        self.decomposed = False

@@ -59,7 +59,6 @@ class DemDomain:
         self.own_halo = 2.0 * float(self.dem.cell_size)
         self.slabs = Slabs(self.comm, PhaseRows(sim.soil, self.dem), longest_axis(sim.scene),
                            halo or self.own_halo, GHOST_FIELDS)
-        self.decomposed = False
         self.slabs.from_rank0()
         if announce and self.comm.Get_rank() == 0:
             sim.log(f"{transport(str(sim.device))}; soil split into {self.size} slabs along "
@@ -67,11 +66,7 @@ class DemDomain:
 
     def advance_phases(self, dt: float, substeps: int):
         """The soil's part of one outer step on this rank's slab (host synchronisation at each exchange)."""
-        if not self.decomposed:
-            self.slabs.decompose()
-            self.decomposed = True
-        else:
-            self.slabs.exchange()
+        self.slabs.advance()
         self.substeps(dt, substeps)
 
     def substeps(self, dt: float, substeps: int):
@@ -83,9 +78,7 @@ class DemDomain:
 
     def sync(self):
         """The whole phase onto every rank; the guard flags and the list overflow reduced."""
-        if self.decomposed:
-            self.slabs.gather()
-            self.decomposed = False
+        self.slabs.gather()
         reduce_flags(self.comm, self.sim.status, (self.dem.overflow,))
 
     def stats(self) -> dict:
@@ -94,5 +87,4 @@ class DemDomain:
 
     def after_load(self):
         """A checkpoint was put back on every rank alike: the next step draws the slabs from it."""
-        self.slabs.present = np.ones(self.slabs.n, bool)
-        self.decomposed = False
+        self.slabs.reset()

@@ -36,6 +36,7 @@ class Slabs:
         self.present = np.ones(self.n, bool)
         self.sends = [np.zeros(0, np.int64)] * self.size
         self.migrated = 0
+        self.decomposed = False  # False: every rank holds the whole phase (set-up, after a gather or a load)
 
     def from_rank0(self):
         """Every rank takes rank 0's rows (the set-up ran on every rank; on a GPU its atomic sums may round
@@ -72,6 +73,19 @@ class Slabs:
         self.present = np.ones(self.n, bool)
         self.exchange()
         self._arrived(np.flatnonzero(self.present))  # new slabs
+        self.decomposed = True
+
+    def advance(self):
+        """Before a step: slabs drawn afresh from the whole phase, or the migration and ghost exchange."""
+        if self.decomposed:
+            self.exchange()
+        else:
+            self.decompose()
+
+    def reset(self):
+        """A checkpoint was put back on every rank alike: the next step draws the slabs from it."""
+        self.present = np.ones(self.n, bool)
+        self.decomposed = False
 
     def _near(self, xa: np.ndarray) -> list:
         """Per rank, which of the positions ``xa`` lie within the halo of its slab."""
@@ -136,7 +150,10 @@ class Slabs:
                 self.rows.put(*g)
 
     def gather(self):
-        """Every owner's rows onto every rank: each then holds the whole phase, unmasked."""
+        """Every owner's rows onto every rank: each then holds the whole phase, unmasked (nothing to do
+        where it already does)."""
+        if not self.decomposed:
+            return
         ids = np.flatnonzero(self.owned)
         with exchange("gather of the whole phase"):
             got = self.comm.allgather((ids, self.rows.get(ids)))
@@ -144,6 +161,7 @@ class Slabs:
             if r != self.rank:
                 self.rows.put(idx, rows)
         self.present = np.ones(self.n, bool)
+        self.decomposed = False
 
     def stats(self) -> dict:
         with exchange("statistics"):

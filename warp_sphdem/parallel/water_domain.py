@@ -47,7 +47,6 @@ class WaterDomain:
         rows = PhaseRows(sim.water)
         self.own_halo = HALO_KERNEL_RADII * float(self.water.radius)
         self.slabs = Slabs(self.comm, rows, longest_axis(sim.scene), halo or self.own_halo, rows.names())
-        self.decomposed = False
         self.cg_iterations = 0
         self.slabs.from_rank0()
         self._mass_from_rank0()
@@ -57,11 +56,7 @@ class WaterDomain:
 
     def advance_phases(self, dt: float, substeps: int):
         """One ISPH step on this rank's slab (host synchronisation at each exchange)."""
-        if not self.decomposed:
-            self.slabs.decompose()
-            self.decomposed = True
-        else:
-            self.slabs.exchange()
+        self.slabs.advance()
         self.step(dt)
 
     def _mass_from_rank0(self):
@@ -158,14 +153,11 @@ class WaterDomain:
 
     def sync(self):
         """The whole phase onto every rank; the guard flags and the overflow counters reduced."""
-        if self.decomposed:
-            self.slabs.gather()
-            self.decomposed = False
+        self.slabs.gather()
         reduce_flags(self.comm, self.sim.status, (self.water.nl_overflow, self.water.ppe.overflow))
 
     def stats(self) -> dict:
         return {"ranks": self.size, **self.slabs.stats(), "ppe": "jacobi-cg across ranks"}
 
     def after_load(self):
-        self.slabs.present = np.ones(self.slabs.n, bool)
-        self.decomposed = False
+        self.slabs.reset()
