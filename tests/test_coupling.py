@@ -332,6 +332,23 @@ def test_cavity_over_a_plugged_opening_is_measured():
     assert cavity_shape(g, np.full(len(g), 0.5 * d), lo, hi, cell, ref, xc - 0.015, xc + 0.015)["width"] == 0.0
 
 
+def test_grouped_percentile_is_numpys_percentile_per_group():
+    """The metric's one-sort percentile against ``np.percentile`` group by group: bitwise the same, ties,
+    empty groups and the end percentiles included (the cavity and surface curves keep their values)."""
+    from warp_sphdem.metrics.coupled import grouped_percentile
+
+    rng = np.random.default_rng(0)
+    for trial in range(120):
+        n, groups = int(rng.integers(0, 200)), int(rng.integers(1, 10))
+        g = rng.integers(0, groups, n)
+        v = rng.normal(size=n) * rng.choice([1e-3, 1.0, 1e3])
+        if trial % 3 == 0:
+            v = np.round(v, 1)
+        q = float(rng.choice([0.0, 5.0, 50.0, 95.0, 99.9, 100.0]))
+        ref = [np.percentile(v[g == k], q) if (g == k).any() else -1.0 for k in range(groups)]
+        assert np.array_equal(grouped_percentile(g, v, groups, q, empty=-1.0), np.asarray(ref))
+
+
 def test_roof_collapses_counts_each_rise_of_the_ceiling():
     """The repeated cycle of paper 5.2 (a roof falls in, the hollow re-arches higher, falls again) reads as
     one entry per rise of the ceiling by more than a cell; the hollow opening (0 -> first roof) and the

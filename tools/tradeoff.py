@@ -87,7 +87,7 @@ CASES = {
                     ("surface_settlement", "settlement_end", "finest")],
         knobs={
             "resolution": ([("coarse", ["preset=coarse"]), ("ci", ["preset=ci"])], 0),
-            "resolution-fine": ([("seed", ["preset=seed"]), ("coarse", ["preset=coarse"])], 0),
+            "resolution-fine": ([("fine", ["preset=fine"]), ("seed", ["preset=seed"]), ("coarse", ["preset=coarse"])], 0),
             "dem_steps_per_contact": ([(f"N={n}", [f"time.dem_steps_per_contact={n}"]) for n in (40, 20, 10)], 0),
             "cfl": ([(f"cfl={c}", [f"time.cfl={c}"]) for c in (0.1, 0.2, 0.4)], 0),
             "ppe_tolerance": ([(f"tol={t:g}", [f"water.ppe_tolerance={t}"]) for t in (1e-6, 1e-4, 1e-2)], 0),

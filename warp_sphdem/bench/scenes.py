@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sphdem.bench.results import git_commit
 
 D = 0.003  # grain diameter and water spacing of every benchmark scene (m): the paper's 3 mm
+PACKING = 1  # version of the tile pour (loose_random and its settle): part of the cache key
 
 
 def make_sim(scene, device):
@@ -86,8 +86,10 @@ def poured_tile(device: str, width: int = 32, height: int = 64, *, d: float = D,
     at 6 DEM steps per contact time) and brought to rest. Returns ``points`` (N, 3), ``width_m``,
     ``bed_height_m`` (top of the highest grain), ``solid_fraction`` (below 80 % of the bed height, away
     from the floor), ``settle_max_speed`` (before rest) and ``settle_wall_s``. With ``cache`` (a folder),
-    a tile settled before with the same parameters and code is read back."""
-    key = hashlib.sha1(json.dumps([width, height, d, settle_time, seed, git_commit()]).encode()).hexdigest()[:12]
+    a tile settled before with the same parameters is read back, whichever code, device or Warp poured it:
+    the benchmark needs a settled random packing, and its measured solid fraction and rest speed travel
+    with it (a new ``PACKING`` version pours every tile again)."""
+    key = hashlib.sha1(json.dumps([width, height, d, settle_time, seed, PACKING]).encode()).hexdigest()[:12]
     path = Path(cache) / f"poured-{width}x{height}-{key}.npz" if cache else None
     if path is not None and path.exists():
         z = np.load(path)

@@ -53,7 +53,7 @@ class Settling:
         self.g = float(np.linalg.norm([sim.gravity[0], sim.gravity[1], sim.gravity[2]]))
         self.rho_s, self.rho_f, self.nu = sc.soil.density, sc.water.density, sc.water.kinematic_viscosity
         self.v_sn = schiller_naumann_terminal_velocity(d=self.d, rho_s=self.rho_s, rho_f=self.rho_f, nu=self.nu,
-                                                       g=self.g)
+                                                       g=self.g, device=str(sim.device))
         self.t0 = 3.0 * self.v_sn / (self.g * (1.0 - self.rho_f / self.rho_s))
         self.z_min = sc.domain.lo[2] + 2.0 * 2.4 * sc.water.spacing
         self.rows = []  # t, z, v_z, eps, slip
@@ -79,7 +79,8 @@ class Settling:
         eps = float(a[win, 3].mean())
         cp = sim.scene.coupling
         ref = terminal_velocity(eps, d=self.d, rho_s=self.rho_s, rho_f=self.rho_f, nu=self.nu, g=self.g,
-                                alpha_c=cp.ergun_alpha, beta_c=cp.ergun_beta, eps_switch=cp.wen_yu_switch)
+                                alpha_c=cp.ergun_alpha, beta_c=cp.ergun_beta, eps_switch=cp.wen_yu_switch,
+                                device=str(sim.device))
         vt = float(-a[win, 2].mean())
         out.update(terminal_velocity=vt, terminal_velocity_reference=float(ref), porosity_seen=eps,
                    slip_velocity=float(a[win, 4].mean()), terminal_velocity_rel_error=float(vt / ref - 1.0),
@@ -167,7 +168,8 @@ class Permeameter:
         keys = ("flux", "flux_ergun", "head_m", "inertial_fraction", "gradient_bed_pa_m", "gradient_nominal_pa_m",
                 "flux_ergun_nominal", "flux_bed_interior")
         ser = {k: [] for k in keys}
-        aa, bb = ergun_coefficients(self.eps, self.d, self.rho, self.nu, self.cp.ergun_alpha, self.cp.ergun_beta)
+        dev = str(sim.device)  # the closures evaluated where the run's kernels are built
+        aa, bb = ergun_coefficients(self.eps, self.d, self.rho, self.nu, self.cp.ergun_alpha, self.cp.ergun_beta, dev)
         for t in self.times:
             k = int(np.argmin(np.abs(a[:, 0] - t))) if len(a) else 0
             w = max(1, int(round(PERMEAMETER_WINDOW_S / sim.scene.time.output_interval)))
@@ -177,7 +179,7 @@ class Permeameter:
             q = -float(np.polyfit(seg[:, 0], seg[:, 1], 1)[0])
             h = float(seg[:, 1].mean())
             grad = float(np.nanmean(seg[:, 3]))
-            u = ergun_flux(grad, self.eps, self.d, self.rho, self.nu, self.cp.ergun_alpha, self.cp.ergun_beta)
+            u = ergun_flux(grad, self.eps, self.d, self.rho, self.nu, self.cp.ergun_alpha, self.cp.ergun_beta, dev)
             g_nom = self.rho * self.g * (h + self.L) / self.L
             tk = float(a[k, 0])
             ser["flux"].append([tk, q])
@@ -187,12 +189,37 @@ class Permeameter:
             ser["gradient_bed_pa_m"].append([tk, grad])
             ser["gradient_nominal_pa_m"].append([tk, g_nom])
             ser["flux_ergun_nominal"].append([tk, ergun_flux(g_nom, self.eps, self.d, self.rho, self.nu,
-                                                             self.cp.ergun_alpha, self.cp.ergun_beta)])
+                                                             self.cp.ergun_alpha, self.cp.ergun_beta, dev)])
             ser["flux_bed_interior"].append([tk, float(np.nanmean(seg[:, 4]))])
         out.update({k: _series(v) for k, v in ser.items()})
         out["flux_rel_error"] = [float(q / u - 1.0) if u > 0 else None
                                  for (_, q), (_, u) in zip(ser["flux"], ser["flux_ergun"])]
         return out
+
+
+def grouped_percentile(group: np.ndarray, values: np.ndarray, groups: int, q: float, empty: float) -> np.ndarray:
+    """``np.percentile(values[group == g], q)`` (its default linear method, the same arithmetic) for every
+    g in ``range(groups)`` with one sort instead of a pass over the values per group; ``empty`` where a
+    group has no value. Per frame of the main job this is the metric's cost (132,570 grains at seed)."""
+    out = np.full(groups, float(empty))
+    if len(values) == 0:
+        return out
+    # values sorted, then grouped by a stable sort (radix on 16-bit group numbers): 4 times faster than lexsort
+    order = np.argsort(values)
+    gdt = np.int16 if groups < 2 ** 15 else np.int64
+    order = order[np.argsort(group[order].astype(gdt), kind="stable")]
+    v, g = values[order], group[order]
+    n = np.bincount(g, minlength=groups)
+    start = np.concatenate(([0], np.cumsum(n)[:-1]))
+    has = n > 0
+    idx = (q / 100.0) * (n[has] - 1).astype(np.float64)
+    below = np.floor(idx)
+    t = idx - below
+    a = v[start[has] + below.astype(np.int64)]
+    b = v[start[has] + np.minimum(below.astype(np.int64) + 1, n[has] - 1)]
+    # numpy's _lerp: from below for t < 0.5, from above otherwise
+    out[has] = np.where(t >= 0.5, b - (b - a) * (1.0 - t), a + (b - a) * t)
+    return out
 
 
 def cavity_width(x: np.ndarray, r: np.ndarray, lo, hi, cell: float, ref_count: float, outlet_lo: float,
@@ -213,11 +240,7 @@ def cavity_shape(x: np.ndarray, r: np.ndarray, lo, hi, cell: float, ref_count: f
     iz = np.clip(((x[:, 2] - lo[2]) / cell).astype(int), 0, nz - 1)
     count = np.zeros((nx, nz))
     np.add.at(count, (ix, iz), 1.0)
-    top = np.full(nx, lo[2])
-    for c in range(nx):
-        sel = ix == c
-        if sel.any():
-            top[c] = float(np.percentile(x[sel, 2] + r[sel], 95))
+    top = grouped_percentile(ix, x[:, 2] + r, nx, 95.0, empty=lo[2])
     zc = lo[2] + (np.arange(nz) + 0.5) * cell
     void = (count < 0.5 * ref_count) & (zc[None, :] < top[:, None] - cell)
     xc = lo[0] + (np.arange(nx) + 0.5) * cell
@@ -315,15 +338,15 @@ class GroundCollapse:
 
     def _surface(self, x, r):
         c = self.cell
-        tops = []
-        k = 0
-        while self.lo[0] + k * c < self.hi[0]:
-            xc = self.lo[0] + (k + 0.5) * c
-            if self.o_lo <= xc <= self.o_hi:
-                sel = (x[:, 0] >= xc - 0.5 * c) & (x[:, 0] < xc + 0.5 * c)
-                tops.append(float(np.percentile(x[sel, 2] + r[sel], 95)) if sel.any() else float(self.lo[2]))
-            k += 1
-        return float(np.mean(tops)) if tops else float(self.lo[2])
+        k = np.arange(int(math.ceil((self.hi[0] - self.lo[0]) / c)))
+        xc = self.lo[0] + (k + 0.5) * c
+        over = k[(self.o_lo <= xc) & (xc <= self.o_hi)]
+        if len(over) == 0:
+            return float(self.lo[2])
+        col = np.floor((x[:, 0] - self.lo[0]) / c).astype(np.int64)
+        keep = (col >= over[0]) & (col <= over[-1])
+        tops = grouped_percentile(col[keep] - over[0], x[keep, 2] + r[keep], len(over), 95.0, empty=self.lo[2])
+        return float(np.mean(tops))
 
     def frame(self, sim, fields):
         t = float(sim.time)

@@ -52,20 +52,21 @@ def ergun_per_solid(eps, *, nu, d, alpha_c=150.0, beta_c=1.75, device="cpu"):
     return a_s, b_s
 
 
-def ergun_coefficients(eps: float, d: float, rho: float, nu: float, alpha=150.0, beta=1.75):
+def ergun_coefficients(eps: float, d: float, rho: float, nu: float, alpha=150.0, beta=1.75, device="cpu"):
     """(A, B) of Ergun (1952): gradient = A U + B U^2 (Pa/m, U superficial velocity m/s), with
     A = alpha mu (1-eps)^2 / (eps^3 d^2), B = beta rho (1-eps) / (eps^3 d): the drag law's rho_f K v_r at
     rest (eq. 1) with v_r = U / eps, i.e. A = rho_f (1 - eps) a_s and B = rho_f (1 - eps) b_s."""
-    a_s, b_s = ergun_per_solid(float(eps), nu=nu, d=d, alpha_c=alpha, beta_c=beta)
+    a_s, b_s = ergun_per_solid(float(eps), nu=nu, d=d, alpha_c=alpha, beta_c=beta, device=device)
     return float(rho * (1.0 - eps) * a_s), float(rho * (1.0 - eps) * b_s)
 
 
-def ergun_flux(gradient: float, eps: float, d: float, rho: float, nu: float, alpha=150.0, beta=1.75) -> float:
+def ergun_flux(gradient: float, eps: float, d: float, rho: float, nu: float, alpha=150.0, beta=1.75,
+               device="cpu") -> float:
     """Superficial velocity U (m/s) of Ergun (1952) for a driving gradient (Pa/m), the root of
     gradient = A U + B U^2 (:func:`ergun_coefficients`)."""
     if gradient <= 0.0:
         return 0.0
-    a, b = ergun_coefficients(eps, d, rho, nu, alpha, beta)
+    a, b = ergun_coefficients(eps, d, rho, nu, alpha, beta, device)
     return 2.0 * gradient / (a + math.sqrt(a * a + 4.0 * b * gradient))  # no cancellation at small B
 
 
@@ -108,13 +109,13 @@ def terminal_velocity(eps, *, d=0.003, rho_s=2600.0, rho_f=1000.0, nu=1.0e-6, g=
                          np.geomspace(1e-6, 50.0, 4001))
 
 
-def schiller_naumann_terminal_velocity(*, d=0.003, rho_s=2600.0, rho_f=1000.0, nu=1.0e-6, g=9.81):
+def schiller_naumann_terminal_velocity(*, d=0.003, rho_s=2600.0, rho_f=1000.0, nu=1.0e-6, g=9.81, device="cpu"):
     """Terminal velocity of one sphere in an unbounded fluid (eps = 1): pi d^2 / 8 rho_f C_d v^2 equal to
     the buoyant weight, C_d of paper eq. 8-10 (the device function, float64)."""
     w = (rho_s - rho_f) * math.pi * d ** 3 / 6.0 * g
 
     def excess(v):
-        cd_v = _launch(ck.eval_cd_times_speed, [np.ones_like(v, dtype=np.float64), v], [nu, d], "cpu", wp.float64)
+        cd_v = _launch(ck.eval_cd_times_speed, [np.ones_like(v, dtype=np.float64), v], [nu, d], device, wp.float64)
         return math.pi * d * d / 8.0 * rho_f * cd_v * v - w
 
     return _bracket_root(excess, np.geomspace(1e-9, 100.0, 4001))
