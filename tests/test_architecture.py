@@ -27,7 +27,8 @@ LAYERS = (
     ("solvers", ("warp_sphdem.solvers", "warp_sphdem.neighbors", "warp_sphdem.guard", "warp_sphdem.cohesion")),
     ("simulation", ("warp_sphdem.simulation", "warp_sphdem.parallel")),
     ("io", ("warp_sphdem.io", "warp_sphdem.metrics")),
-    ("runner", ("warp_sphdem.runner", "warp_sphdem.run_watch", "warp_sphdem.run_report", "warp_sphdem.run_resume")),
+    ("runner", ("warp_sphdem.runner", "warp_sphdem.run_watch", "warp_sphdem.run_report", "warp_sphdem.run_resume",
+                "warp_sphdem.run_outputs")),
     # what the CLI runs beside a scene: benchmarks and the validation suite (they drive runs)
     ("tasks", ("warp_sphdem.benchmark", "warp_sphdem.bench", "warp_sphdem.validate", "warp_sphdem.validation_cases")),
     ("cli", ("warp_sphdem.cli", "warp_sphdem.__main__")),

@@ -173,14 +173,9 @@ def test_fused_cg_on_a_known_system_and_its_iteration_cap():
         _known_system(FusedCG, blocks)
 
 
-@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
-def test_fused_cg_on_cuda_matches_the_cpu():
-    """The CG on a GPU (several blocks striding over the rows, block sums re-summed by every block) against
-    the same CG on the CPU (one block in order) on a 2-D Dirichlet Laplacian: the same iterations and x to
-    round-off; and run again on the GPU, bitwise the same."""
-    from warp_sphdem.solvers.pcg import FusedCG
-
-    m = 220  # 48,400 rows: more rows than one block of threads per SM covers
+def _laplacian_2d(m):
+    """The 5-point Dirichlet Laplacian of an m x m grid (4 on the diagonal, -1 to each grid neighbour): its
+    off-diagonal entries in the slot-major ELL layout (cols, vals, row_len), and its product in float64."""
     n = m * m
     idx = np.arange(n).reshape(m, m)
     cols = np.zeros((4, n), np.int32)
@@ -192,24 +187,73 @@ def test_fused_cg_on_cuda_matches_the_cpu():
         cols[row_len[src], src] = dst
         vals[row_len[src], src] = -1.0
         row_len[src] += 1
-    rng = np.random.default_rng(0)
-    b = rng.normal(size=n).astype(np.float32)
-    res = {}
-    for dev in ("cpu", "cuda:0", "cuda:0"):
-        A = [wp.array(a, device=dev) for a in (cols, vals, row_len, np.full(n, 4.0, np.float32),
-                                                np.full(n, 0.25, np.float32), b)]
-        cg = FusedCG(n, dev, 1e-6, 2000)
-        if dev != "cpu":
-            assert cg.blocks > 1
-        x = wp.zeros(n, dtype=float, device=dev)
+
+    def matvec(x):
+        X = x.reshape(m, m)
+        Y = 4.0 * X
+        Y[1:] -= X[:-1]
+        Y[:-1] -= X[1:]
+        Y[:, 1:] -= X[:, :-1]
+        Y[:, :-1] -= X[:, 1:]
+        return Y.ravel()
+
+    return cols, vals, row_len, matvec
+
+
+def _jacobi_cg_float64(matvec, diag, b, tol, maxiter):
+    """Iterations of Jacobi-preconditioned CG in float64 from x = 0 with FusedCG's stopping rule: stop once
+    the unpreconditioned r.r <= tol^2 b.b (tested before the first iteration and after each) or after
+    ``maxiter``. The iterate itself is not needed for the count. Sums without BLAS (its threads stall a
+    loaded CPU)."""
+    r = b.astype(np.float64)
+    z = r / diag
+    p = z.copy()
+    rz, rr, atol_sq = (r * z).sum(), (r * r).sum(), tol * tol * (r * r).sum()
+    it = 0
+    while it < maxiter and rr > atol_sq:
+        q = matvec(p)
+        r = r - (rz / (p * q).sum()) * q
+        z = r / diag
+        rz, rz_old, rr = (r * z).sum(), rz, (r * r).sum()
+        p = z + (rz / rz_old) * p
+        it += 1
+    return it
+
+
+def test_fused_cg_matches_a_float64_jacobi_cg(device):
+    """The CG (on a GPU several blocks striding over the rows, the block sums re-summed by every block; on
+    the CPU one block in order) on a 2-D Dirichlet Laplacian against float64 numpy: the iterations of the
+    same Jacobi-CG with the same stopping rule, x the exact solution (the Laplacian diagonalised by the sine
+    transform) to the float32 solve's accuracy; and solved again by the same solver, bitwise the same."""
+    from warp_sphdem.solvers.pcg import FusedCG
+
+    m = 220  # 48,400 rows: more rows than one block of threads per SM covers
+    n, tol = m * m, 1e-6
+    cols, vals, row_len, matvec = _laplacian_2d(m)
+    b = np.random.default_rng(0).normal(size=n).astype(np.float32)
+    it_ref = _jacobi_cg_float64(matvec, 4.0, b, tol, 2000)
+    # the 1-D Laplacian tridiag(-1, 2, -1) = S diag(lam) S, S the (symmetric, orthogonal) sine transform
+    k = np.arange(1, m + 1)
+    S = np.sqrt(2.0 / (m + 1)) * np.sin(np.pi * np.outer(k, k) / (m + 1))
+    lam = 2.0 - 2.0 * np.cos(np.pi * k / (m + 1))
+    x_ref = (S @ ((S @ b.reshape(m, m).astype(np.float64) @ S) / (lam[:, None] + lam[None, :])) @ S).ravel()
+    A = [wp.array(a, device=device) for a in (cols, vals, row_len, np.full(n, 4.0, np.float32),
+                                               np.full(n, 0.25, np.float32), b)]
+    cg = FusedCG(n, device, tol, 2000)
+    if device != "cpu":
+        assert cg.blocks > 1
+    runs = []
+    for _ in range(2):
+        x = wp.zeros(n, dtype=float, device=device)
         cg.solve(*A, x)
-        it, xs = cg.iterations(), x.numpy()
-        if dev in res:
-            assert it == res[dev][0] and np.array_equal(xs, res[dev][1])
-        res[dev] = (it, xs)
-    (i_c, x_c), (i_g, x_g) = res["cpu"], res["cuda:0"]
-    assert 50 < i_c < 2000 and abs(i_g - i_c) <= 1
-    assert np.abs(x_g - x_c).max() <= 1e-4 * np.abs(x_c).max()
+        runs.append((cg.iterations(), x.numpy()))
+    (it, xs), (it_again, xs_again) = runs
+    assert it_again == it and np.array_equal(xs_again, xs)
+    # CPU: 553 iterations in float32 against 551 in float64
+    assert 50 < it_ref < 2000 and abs(it - it_ref) <= 6
+    # CPU: 1.2e-5 of the scale (float64 CG with the same rule: 1.6e-6; float32 round-off leaves the true
+    # residual at 2.8e-5 where the recurred one reads 1e-6)
+    assert np.abs(xs - x_ref).max() <= 4e-5 * np.abs(x_ref).max()
 
 
 def _known_system(FusedCG, blocks):

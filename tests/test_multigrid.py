@@ -1,11 +1,14 @@
-"""Multigrid preconditioner of the PPE (warp_sphdem/solvers/multigrid.py): Galerkin levels against P^T K P
-built in numpy, each cycle a symmetric positive definite operator, the solution that of Jacobi-CG, far
-fewer iterations, the 'auto' choice and its input check."""
+"""Multigrid preconditioner of the PPE (warp_sphdem/solvers/multigrid.py), on each device of ``DEVICES``:
+Galerkin levels against P^T K P built in numpy, each cycle a symmetric positive definite operator, the
+solution that of Jacobi-CG and of a float64 direct solve, far fewer iterations, the 'auto' choice and its
+input check."""
 
 import numpy as np
 import pytest
 import warp as wp
+from conftest import DEVICES
 
+from warp_sphdem.kernels.solvers import multigrid_block as mgb
 from warp_sphdem.scene.config import SceneError
 from warp_sphdem.scene.config import from_dict
 from warp_sphdem.scene.schema import Scene
@@ -51,11 +54,14 @@ def _solver(sc, device="cpu", steps=0, cycle=None):
     return s
 
 
-@pytest.fixture(scope="module", params=multigrid.CYCLES)
+@pytest.fixture(scope="module", params=[(d, c) for d in DEVICES for c in multigrid.CYCLES], ids="-".join)
 def dam_mg(request):
-    s = _solver(_dam(ppe_preconditioner="multigrid"), steps=2, cycle=request.param)
-    assert s.ppe.mg.cycle == request.param
-    return s
+    """(device, multigrid solver) of the dam's third PPE on each device and cycle (the cycle forced: the
+    default differs by device)."""
+    device, cycle = request.param
+    s = _solver(_dam(ppe_preconditioner="multigrid"), device, steps=2, cycle=cycle)
+    assert s.ppe.mg.cycle == cycle
+    return device, s
 
 
 def _csr(s):
@@ -81,11 +87,23 @@ def _stencil_to_dense(a, dims):
     return A
 
 
+def _level1_product(s):
+    """Level 1 as P^T K P in float64 numpy: K's entries (ELL + diagonal) summed over (aggregate of the row,
+    aggregate of the column), Dirichlet rows (aggregate -1) left out."""
+    R, C, V = _csr(s)
+    agg = s.ppe.mg.cell_of_rank.numpy()[: s.n]
+    keep = (agg[R] >= 0) & (agg[C] >= 0)  # as the kernel: a column outside the aggregates adds nothing
+    cells = s.ppe.mg.levels[0]["cells"]
+    A1 = np.zeros((cells, cells))
+    np.add.at(A1, (agg[R[keep]], agg[C[keep]]), V[keep])
+    return A1
+
+
 def test_levels_are_galerkin_products(dam_mg):
-    s = dam_mg
+    _, s = dam_mg
     mg = s.ppe.mg
     assert s.preconditioner == "multigrid" and len(mg.levels) >= 3
-    R, C, V = _csr(s)
+    R, C, _ = _csr(s)
     agg = mg.cell_of_rank.numpy()[: s.n]
     perm = s.perm.numpy()[: s.n]
     dirichlet = s.dirichlet.numpy()[: s.n][perm] != 0
@@ -97,11 +115,10 @@ def test_levels_are_galerkin_products(dam_mg):
     assert np.array_equal(agg[~dirichlet], ((q[:, 2] * ny + q[:, 1]) * nx + q[:, 0])[~dirichlet])
     # K has no coupling between Dirichlet rows and the rest, so the level is P^T K P over the others
     assert not (dirichlet[R] != dirichlet[C]).any()
-    keep = ~dirichlet[R]
     l1 = mg.levels[0]
-    A1 = np.zeros((l1["cells"], l1["cells"]))
-    np.add.at(A1, (agg[R[keep]], agg[C[keep]]), V[keep])
+    A1 = _level1_product(s)
     D1 = _stencil_to_dense(l1["a"].numpy(), g.dims)
+    # float32 sums of ~700 entries a cell: 1.3e-6 of the largest entry on the CPU
     assert np.abs(D1 - A1).max() <= 1e-5 * np.abs(A1).max()
     for f, c in zip(mg.levels[:-1], mg.levels[1:]):
         df, dc = tuple(f["dims"]), tuple(c["dims"])
@@ -119,7 +136,7 @@ def test_levels_are_galerkin_products(dam_mg):
 
 
 def test_vcycle_is_symmetric_positive_definite(dam_mg):
-    s = dam_mg
+    _, s = dam_mg
     n, dev = s.n, s.device
     rng = np.random.default_rng(3)
     U = rng.standard_normal((4, n)).astype(np.float32)
@@ -138,8 +155,8 @@ def test_vcycle_is_symmetric_positive_definite(dam_mg):
 
 
 def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
-    s_mg = dam_mg
-    s_j = _solver(_dam(ppe_preconditioner="jacobi"), steps=2)
+    device, s_mg = dam_mg
+    s_j = _solver(_dam(ppe_preconditioner="jacobi"), device, steps=2)
     assert s_j.preconditioner == "jacobi" and s_j.ppe.mg is None
     p_mg = s_mg.p.fields["pressure"].numpy()[: s_mg.n]
     p_j = s_j.p.fields["pressure"].numpy()[: s_j.n]
@@ -156,7 +173,8 @@ def test_same_pressure_as_jacobi_and_fewer_iterations(dam_mg):
     assert st_mg["cg_iterations_last"] <= frac * st_j["cg_iterations_last"]
 
 
-def test_auto_picks_by_device_and_size():
+@pytest.mark.parametrize("device", DEVICES)
+def test_auto_picks_by_device_and_size(device):
     # the GPU threshold must not leak into the CPU's choice, nor the CPU's into the GPU's
     rows = 12 * 8 * 16
     assert choose_preconditioner("auto", rows, False, min_rows_cpu=1000, min_rows_cuda=10**9) == "multigrid"
@@ -166,10 +184,9 @@ def test_auto_picks_by_device_and_size():
     assert choose_preconditioner("jacobi", 10**9, True) == "jacobi"
     assert choose_preconditioner("multigrid", 1, False) == "multigrid"
     # the solver resolves the scene's "auto" so, with the default thresholds
-    s = _solver(_dam())
-    assert s.n == rows and s.preconditioner == choose_preconditioner("auto", rows, False) == "jacobi"
-    if wp.get_cuda_device_count():
-        assert _solver(_dam(), "cuda:0").preconditioner == choose_preconditioner("auto", rows, True)
+    s = _solver(_dam(), device)
+    assert s.n == rows and s.preconditioner == choose_preconditioner("auto", rows, device != "cpu")
+    assert choose_preconditioner("auto", rows, False) == "jacobi"
 
 
 def test_bad_preconditioner_is_a_config_error():
@@ -177,82 +194,63 @@ def test_bad_preconditioner_is_a_config_error():
         _dam(ppe_preconditioner="ilu")
 
 
-@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
 @pytest.mark.parametrize("cycle", multigrid.CYCLES)
-def test_multigrid_on_cuda_in_the_step_graph_matches_the_cpu(cycle):
-    """The whole step captured in one CUDA graph (the cycle inside Warp's capture_while CG) gives the CPU's
-    pressures and iteration counts, for each cycle (forced: the default differs by device)."""
-    out = {}
-    for dev in ("cpu", "cuda:0"):
-        sim, s = _built(_dam(ppe_preconditioner="multigrid"), dev, cycle)
-        assert s.preconditioner == "multigrid" and s.ppe.mg.cycle == cycle
-        for _ in range(3):
-            s.step(sim.dt)
-        if dev != "cpu":
-            assert s._graph is not None
-        out[dev] = (s.p.fields["pressure"].numpy()[: s.n].copy(), s.stats())
-    (p_c, st_c), (p_g, st_g) = out["cpu"], out["cuda:0"]
-    assert st_g["cg_unconverged_steps"] == 0 and abs(st_g["cg_iterations_mean"] - st_c["cg_iterations_mean"]) <= 2
-    scale = np.abs(p_c).max()
-    assert scale > 0 and np.abs(p_g - p_c).max() < 1e-3 * scale
-
-
-@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
-@pytest.mark.parametrize("cycle", multigrid.CYCLES)
-def test_multigrid_on_cuda_in_the_step_graph_matches_jacobi_cg_launched(cycle):
-    """GPU only: the multigrid step captured in one CUDA graph against Jacobi-CG launched kernel by kernel,
-    both on the GPU, after the same 3 steps: the same pressures to the tolerance's scale, and far fewer
-    iterations."""
+def test_multigrid_step_solves_the_ppe_in_fewer_iterations_than_jacobi(device, cycle):
+    """Three steps of the dam with the multigrid-preconditioned CG (on a GPU the whole step captured in one
+    CUDA graph, the cycle inside Warp's capture_while CG; the cycle forced, the default differs by device)
+    and with Jacobi-CG launched kernel by kernel, on the same device: each run's last pressures are the
+    float64 direct solve of its last assembled PPE, and the multigrid needs far fewer iterations."""
     out = {}
     for pc in ("multigrid", "jacobi"):
-        sim, s = _built(_dam(ppe_preconditioner=pc), "cuda:0", cycle if pc == "multigrid" else None)
-        assert s.preconditioner == pc
-        s.use_graph = pc == "multigrid"
+        sim, s = _built(_dam(ppe_preconditioner=pc), device, cycle if pc == "multigrid" else None)
+        assert s.preconditioner == pc and (pc == "jacobi" or s.ppe.mg.cycle == cycle)
+        graph = device != "cpu" and pc == "multigrid"
+        s.use_graph = graph
         for _ in range(3):
             s.step(sim.dt)
-        assert (s._graph is not None) == (pc == "multigrid")
-        out[pc] = (s.p.fields["pressure"].numpy()[: s.n].copy(), s.stats())
-    (p_m, st_m), (p_j, st_j) = out["multigrid"], out["jacobi"]
-    assert st_m["cg_unconverged_steps"] == 0 and st_j["cg_unconverged_steps"] == 0
-    # CPU, same scene: 12 (v) and 21 (hybrid) against 39 iterations, pressures 1e-6 of the scale apart
-    assert st_m["cg_iterations_mean"] <= {"v": 0.4, "hybrid": 0.7}[cycle] * st_j["cg_iterations_mean"]
-    scale = np.abs(p_j).max()
-    assert scale > 0 and np.abs(p_m - p_j).max() < 1e-4 * scale
+        assert (s._graph is not None) == graph
+        st = s.stats()
+        assert st["cg_unconverged_steps"] == 0 and st["cg_residual_rel_last"] <= 1e-6
+        # K and b in particle order (perm: rank -> particle, as the pressures are written back)
+        K, b = s.dense_operator()
+        p_ref = np.linalg.solve(K, b)
+        p = s.p.fields["pressure"].numpy()[: s.n].astype(np.float64)
+        scale = np.abs(p_ref).max()
+        # the float32 floor, not the tolerance 1e-6: on the CPU 7.9e-7 (v), 6.5e-7 (hybrid), 6.9e-7 (Jacobi)
+        # of the scale, 5e-7 to 9e-7 at tolerance 1e-7 too (cond K ~ 4e4 makes cond x tol no bound)
+        assert scale > 0 and np.abs(p - p_ref).max() <= 3e-6 * scale
+        out[pc] = st
+    # CPU: 12 (v) and 21 (hybrid) against 39.3 iterations a step
+    its_j = out["jacobi"]["cg_iterations_mean"]
+    assert its_j > 25 and out["multigrid"]["cg_iterations_mean"] <= {"v": 0.4, "hybrid": 0.7}[cycle] * its_j
 
 
-@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a GPU")
-def test_block_galerkin_on_cuda_matches_the_cpu():
-    """Level 1 from ``galerkin_fine_block`` on a GPU (32 lanes a cell, a tile reduction) against the same
-    kernel on the CPU (one lane a cell: the rows summed in order) on the same PPE: equal to round-off, and
-    bitwise the same again on the GPU."""
-    from warp_sphdem.kernels.solvers import multigrid_block as mgb
-
-    s = _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0", steps=2)
+def test_block_galerkin_is_deterministic_and_the_numpy_product(dam_mg):
+    """Level 1 from ``galerkin_fine_block`` (on a GPU 32 lanes a cell and a tile reduction in a fixed tree
+    order; on the CPU one lane summing the cell's rows in order) launched again on the same PPE and device:
+    bitwise the level the setup built, and P^T K P of numpy to round-off."""
+    device, s = dam_mg
     mg, ppe = s.ppe.mg, s.ppe
     l1 = mg.levels[0]
-    a_gpu = l1["a"].numpy().copy()
-    args = [mg.rank_lo, mg.rank_hi, mg.cell_of_rank, ppe.ell_cols, ppe.ell_vals, ppe.ell_len, ppe.diag_r]
-
-    def level1(device):
-        a = wp.zeros(l1["a"].shape, dtype=float, device=device)
-        inv_d = wp.zeros(l1["inv_d"].shape, dtype=float, device=device)
-        wp.launch_tiled(mgb.galerkin_fine_block, dim=[l1["cells"]],
-                        inputs=[wp.clone(x, device=device) for x in args] + [l1["dims"], a, inv_d],
-                        block_dim=mgb.GALERKIN_BLOCK, device=device)
-        return a.numpy(), inv_d.numpy()
-
-    ref, ref_d = level1("cpu")
-    again, _ = level1("cuda:0")
-    assert np.abs(ref).max() > 0 and np.count_nonzero(ref) > 27
-    assert np.abs(a_gpu - ref).max() <= 1e-5 * np.abs(ref).max()
-    assert np.array_equal(again, a_gpu)
-    assert np.allclose(l1["inv_d"].numpy(), ref_d, rtol=1e-5)
+    a = wp.zeros_like(l1["a"])
+    inv_d = wp.zeros_like(l1["inv_d"])
+    wp.launch_tiled(mgb.galerkin_fine_block, dim=[l1["cells"]],
+                    inputs=[mg.rank_lo, mg.rank_hi, mg.cell_of_rank, ppe.ell_cols, ppe.ell_vals, ppe.ell_len,
+                            ppe.diag_r, l1["dims"], a, inv_d], block_dim=mgb.GALERKIN_BLOCK, device=device)
+    a, inv_d = a.numpy(), inv_d.numpy()
+    assert np.array_equal(a, l1["a"].numpy()) and np.array_equal(inv_d, l1["inv_d"].numpy())
+    A1 = _level1_product(s)
+    assert np.count_nonzero(A1) > 27 * 8
+    # float32 sums in the kernel's order: 1.3e-6 of the largest entry on the CPU
+    assert np.abs(_stencil_to_dense(a, s.grid.dims) - A1).max() <= 1e-5 * np.abs(A1).max()
+    d = np.diag(A1)
+    assert np.allclose(inv_d[d > 0], 1.0 / d[d > 0], rtol=1e-5) and (inv_d[d <= 0] == 0).all()
 
 
-def test_default_cycle_by_device_and_size():
-    assert _solver(_dam(ppe_preconditioner="multigrid")).ppe.mg.cycle == "hybrid" == choose_cycle(1536, False)
-    assert choose_cycle(1, False) == "hybrid"
+@pytest.mark.parametrize("device", DEVICES)
+def test_default_cycle_by_device_and_size(device):
+    assert choose_cycle(1536, False) == "hybrid" and choose_cycle(1, False) == "hybrid"
     # on a GPU by size: 1,536 rows
     assert choose_cycle(1536, True) == "v" and choose_cycle(1536, True, hybrid_min_rows_cuda=1000) == "hybrid"
-    if wp.get_cuda_device_count():
-        assert _solver(_dam(ppe_preconditioner="multigrid"), "cuda:0").ppe.mg.cycle == "v"
+    cycle = _solver(_dam(ppe_preconditioner="multigrid"), device).ppe.mg.cycle
+    assert cycle == choose_cycle(1536, device != "cpu") == ("hybrid" if device == "cpu" else "v")

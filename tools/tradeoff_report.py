@@ -81,7 +81,8 @@ def plot(doc: dict, path: Path):
             if not pts:
                 continue
             line, = ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=4, lw=0.8,
-                            label=f"{r['knob']} ({r['resolution']})")
+                            label=f"{r['knob']} ({'GPU' if r['device'].startswith('cuda') else 'CPU'}, "
+                                  f"{r['resolution']})")
             for c, e, s in pts:
                 if s["pareto"]:
                     ax.plot(c, e, "o", mfc="none", mec="k", ms=8)

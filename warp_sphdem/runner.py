@@ -26,8 +26,9 @@ from pathlib import Path
 
 import warp as wp
 
-from warp_sphdem.run_report import Progress, report_end
-from warp_sphdem.run_resume import check_resume_dir, metrics_at_start, previous_summary, replay_metrics
+from warp_sphdem.run_outputs import FrameOutputs
+from warp_sphdem.run_report import report_end
+from warp_sphdem.run_resume import check_resume_dir, metrics_at_start, previous_summary
 from warp_sphdem.run_watch import LIST_FILL_WARN, PPE_FLOAT32_FLOOR, RunWatch, WarningStop
 from warp_sphdem.scene.config import SceneError, to_dict
 from warp_sphdem.scene.loading import load_scene
@@ -175,42 +176,6 @@ def _out_dir(opts: RunOptions, scene, resume_dir: Path | None) -> Path:
     return out
 
 
-class _Outputs:
-    """What a run writes at each output frame: frames.h5 (the fields the scene lists and those its metrics
-    read, so a resumed run can replay them), the metrics' frames, the USD stage and the progress line."""
-
-    def __init__(self, sim, metrics, needs, out: Path, resumed: bool, quiet: bool):
-        from warp_sphdem.io.frames import FrameWriter
-
-        scene = sim.scene
-        self.metrics, self.needs, self.keep = metrics, needs, needs | {"active"}
-        self.frames = FrameWriter(out / "frames.h5", scene.scene.name, append=resumed)
-        if resumed and metrics:
-            replay_metrics(sim, metrics, out / "frames.h5")
-        self.usd = None
-        if scene.output.usd:
-            from warp_sphdem.io.usd import UsdWriter
-
-            self.usd = UsdWriter(out / "scene.usdc", sim, append=resumed)
-        self.per_frame = max(1, int(round(scene.time.output_interval / sim.dt)))
-        self.prog = Progress(scene.time.end, not quiet)
-
-    def frame(self, s):
-        f = s.frame_fields(sorted(self.needs))
-        for m in self.metrics:
-            m.frame(s, f)
-        self.frames.write(s.time, s.step_count, {ph: {k: v for k, v in d.items() if k in self.keep}
-                                                 for ph, d in f.items()})
-        if self.usd is not None:
-            self.usd.write(s.time, f)
-        self.prog.update(s.time)
-
-    def close(self):
-        self.prog.close()
-        if self.usd is not None:
-            self.usd.close()
-
-
 def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
     from warp_sphdem.io.checkpoint import Snapshot
     from warp_sphdem.io.checkpoint import prune_frames
@@ -222,7 +187,7 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
         # the checkpoint was loaded before the metrics were built (run, _metrics)
         _say(opts, f"resumed from t = {sim.time:.6g} s (step {sim.step_count})")
         prune_frames(out / "frames.h5", sim.step_count, log=lambda m: _say(opts, m))
-    outputs = _Outputs(sim, metrics, needs, out, resume_dir is not None, opts.quiet)
+    outputs = FrameOutputs(sim, metrics, needs, out, resume_dir is not None, opts.quiet)
     snap = Snapshot(sim)
     watch = RunWatch(sim)
     prev = previous_summary(out) if resume_dir is not None else None
@@ -236,7 +201,7 @@ def _run_in(opts, sim, metrics, needs, out, resume_dir, device):
     return RunResult(out_dir=out, summary=summary, exit_code=exit_code)
 
 
-def _advance(sim, outputs: _Outputs, snap, watch: RunWatch, out: Path, resumed: bool) -> tuple:
+def _advance(sim, outputs: FrameOutputs, snap, watch: RunWatch, out: Path, resumed: bool) -> tuple:
     """Run to the end time; returns (status, exit code, message). A list overflow found mid-run is not bad
     input (the set-up passed): the run stops as a diverged one does, with its last good state and summary,
     and the message names the key to raise."""
@@ -258,7 +223,7 @@ def _advance(sim, outputs: _Outputs, snap, watch: RunWatch, out: Path, resumed: 
     return "completed", 0, ""
 
 
-def _steps(sim, outputs: _Outputs, snap, watch: RunWatch, out: Path, resumed: bool):
+def _steps(sim, outputs: FrameOutputs, snap, watch: RunWatch, out: Path, resumed: bool):
     """The steps from the start (or the resume point) to the end time: a frame at each output interval, a
     checkpoint at each checkpoint interval and at the end."""
     from warp_sphdem.io.checkpoint import save_checkpoint
@@ -266,7 +231,7 @@ def _steps(sim, outputs: _Outputs, snap, watch: RunWatch, out: Path, resumed: bo
     t_cfg = sim.scene.time
     per_frame = outputs.per_frame
     ck_every = max(1, int(round(t_cfg.checkpoint_interval / sim.dt))) if t_cfg.checkpoint_interval > 0 else 0
-    if not resumed or outputs.frames.count == 0:
+    if not resumed or outputs.count == 0:
         outputs.frame(sim)
         watch.observe(sim)
     t_end = t_cfg.end
@@ -281,16 +246,18 @@ def _steps(sim, outputs: _Outputs, snap, watch: RunWatch, out: Path, resumed: bo
             watch.observe(sim)
             watch.stop_if_warned()
         if ck_every and sim.step_count % ck_every == 0:
+            outputs.drain()  # frames.h5 holds every frame up to the checkpoint a resume starts from
             save_checkpoint(sim, out / "checkpoint.h5")
     if sim.step_count % per_frame != 0:
         outputs.frame(sim)
     watch.observe(sim)
     watch.stop_if_warned()
     if t_cfg.final_checkpoint or ck_every or resumed:
+        outputs.drain()
         save_checkpoint(sim, out / "checkpoint.h5")
 
 
-def _summary(sim, device, status: str, message: str, watch: RunWatch, outputs: _Outputs, prev) -> dict:
+def _summary(sim, device, status: str, message: str, watch: RunWatch, outputs: FrameOutputs, prev) -> dict:
     """summary.json. The PPE counts travel with the checkpoint and the list peaks with summary.json: a
     resumed run's warnings cover the whole run; its wall time adds the earlier runs'."""
     scene = sim.scene

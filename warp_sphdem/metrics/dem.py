@@ -173,16 +173,17 @@ class Cohesion:
 
     def __init__(self, sim):
         self.sim = sim
-        self.bridges = None
 
     def frame(self, sim, fields):
+        pass  # the bridge count is the run's final state's (result), which the last frame holds
+
+    def result(self, sim):
+        bridges = None
         dem = sim.solvers.get("soil")
         if dem is not None and "dem" in sim.model.parts:  # the DEM keeps bridge counts, the ballistic solver none
             nb = dem.nbridge[dem.cur].numpy()[: sim.soil.count]
-            live = fields["soil"]["active"] != 0
-            self.bridges = float(nb[live].mean()) if live.any() else 0.0
-
-    def result(self, sim):
+            live = sim.soil.active.numpy()[: sim.soil.count] != 0
+            bridges = float(nb[live].mean()) if live.any() else 0.0
         soil = sim.scene.soil
         on = bool(sim.scene.modules.cohesion)
         r = sim.soil.radius.numpy()[: sim.soil.count].astype(np.float64)
@@ -196,7 +197,7 @@ class Cohesion:
                 "water_content": float(soil.water_content) if on else 0.0,
                 "contact_angle_rad": float(soil.contact_angle), "surface_tension_n_m": float(soil.surface_tension),
                 "saturated_cohesion_factor": float(soil.saturated_cohesion_factor),
-                "bond_number": float(f / (m * g)) if g > 0 else None, "bridges_mean": self.bridges}
+                "bond_number": float(f / (m * g)) if g > 0 else None, "bridges_mean": bridges}
 
 
 def outlet_distance(x: np.ndarray, outlet, floor: float) -> np.ndarray:
