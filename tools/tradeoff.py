@@ -4,7 +4,7 @@ recommended by a written rule.
 
     python tools/tradeoff.py                          # every case, CPU, ci resolution, 3 fills
     python tools/tradeoff.py --cases dam-break --fills 3 --device cuda:0 --resolution seed
-    python tools/tradeoff.py --report-only            # redraw docs/tradeoff.md and .png from the JSON
+    python tools/tradeoff.py --report-only            # the rule applied again to the stored runs; redraw
 
 Writes ``<out>/tradeoff.json`` (every run), and through ``tools/tradeoff_report.py`` ``tradeoff.md`` (one
 table per case and knob) and ``tradeoff.png`` (error against cost on log axes, one panel per case, the
@@ -16,7 +16,9 @@ Method (what every figure means):
   spread between the fills of the reference setting (max - min of each measured quantity) is the
   noise floor of that quantity: an error below it is reported as "not resolved", never as a trend.
 - errors: each quantity names its reference truthfully. ``published``: Martin & Moyce (1952) for the
-  dam-break front (``front_rms_error``). ``finest``: the same quantity from the knob's finest setting
+  dam-break front (``front_rms_error``). ``analytic``: an exact value, the dam break's volume drift and
+  interior density deviation against 0 (incompressible water); reported beside the others, not in the
+  rule. ``finest``: the same quantity from the knob's finest setting
   (the smallest step, tightest tolerance, stiffest contacts or finest resolution of the sweep), mean
   over the fills. The error of a setting is the largest, over the case's quantities, of
   |mean(setting) - mean(finest)| relative to the quantity's scale (its mean at the finest setting).
@@ -25,9 +27,10 @@ Method (what every figure means):
   (scene, placement, pre-settle), compilation and metric evaluation reported apart.
 - a setting whose runs had unconverged PPE steps, a near-full neighbour list or a divergence is marked
   and never recommended.
-- rule: the recommended setting is the cheapest whose error lies within the noise floor of the finest
-  setting (or, where the floor is zero, within 5 % of the quantity's scale); if none qualifies, the
-  finest. The Pareto front: settings no other setting beats on both cost and error.
+- rule: the recommended setting is the cheapest whose error on every quantity lies within the noise
+  floor of the finest setting or within 5 % of the quantity's scale (the same answer where the fills
+  coincide, as on a lattice without jitter); if none qualifies, the finest. The Pareto front: the sound
+  settings (none of those marks) that no other sound setting beats on both cost and error.
 """
 
 from __future__ import annotations
@@ -58,7 +61,9 @@ CASES = {
     "dam-break": dict(
         scene="dam-break",
         quantities=[("front_rms_vs_martin_moyce", "front_rms_error", "published"),
-                    ("front_at_T2", "front_T2", "finest"), ("front_at_T3", "front_T3", "finest")],
+                    ("front_at_T2", "front_T2", "finest"), ("front_at_T3", "front_T3", "finest"),
+                    # incompressibility, what the PPE tolerance and cap act on directly: against the exact 0
+                    ("volume_drift", "volume_drift", "analytic"), ("density_deviation", "density_dev", "analytic")],
         knobs={
             "resolution": ([(f"a/{n}", _dam_break_resolution(n)) for n in (16, 12, 8)], 0),
             "resolution-fine": ([(f"a/{n}", _dam_break_resolution(n)) for n in (32, 24, 16)], 0),
@@ -108,6 +113,8 @@ def quantities(case: str, metrics: dict, t_end: float) -> dict:
         front = metrics.get("front", [])  # [T, Z]: T = t sqrt(2 g / a), Z = front / a
         for T in (2, 3):
             q[f"front_T{T}"] = _at(front, T) if front else float("nan")
+        q["volume_drift"] = metrics.get("volume_drift_rel")
+        q["density_dev"] = metrics.get("density_interior_dev_max")
         return q
     ds = metrics.get("discharged_soil_kg") or metrics.get("discharge", [])
     q["soil_0.5"] = _at(ds, 0.5)
@@ -254,8 +261,8 @@ def summarise(case: str, knob: str, rows: list, finest: int) -> list:
             if m is None or mf is None:
                 errs[name] = None
                 continue
-            if kind == "published":
-                errs[name] = m  # the metric is itself the error against the published data
+            if kind in ("published", "analytic"):
+                errs[name] = m  # the metric is itself the error against the published data or exact value
                 resolved[name] = True
                 continue
             scale = abs(mf) if abs(mf) > 0 else 1.0
@@ -269,8 +276,10 @@ def summarise(case: str, knob: str, rows: list, finest: int) -> list:
         fin = [(n, e) for n, e in errs.items() if e is not None and dict((q[0], q[2]) for q in qspec)[n] == "finest"]
         s["error"] = max(e for _, e in fin) if fin else (next(iter(errs.values())) if errs else None)
         s["within_floor"] = all(not resolved.get(n, False) or e <= REL_FLOOR for n, e in fin) if fin else None
-    # the front and the rule
-    pts = [(s["cost_wall_s_per_sim_s"], s["error"]) for s in out]
+    # the front (among the sound settings: an unconverged solve, a near-full list or a divergence is no
+    # point of the trade) and the rule
+    sound = [not s["flags"] and not s["status"] for s in out]
+    pts = [(s["cost_wall_s_per_sim_s"], s["error"]) if ok else (None, None) for s, ok in zip(out, sound)]
     for i, s in enumerate(out):
         c, e = pts[i]
         s["pareto"] = c is not None and e is not None and not any(
@@ -301,7 +310,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fills", type=int, default=3, help="fills per setting (scene.seed = 1..F), at least 3")
     ap.add_argument("--end", type=float, default=None, help="simulated end time, s (default: the case's)")
     ap.add_argument("--out", default=str(ROOT / "docs"))
-    ap.add_argument("--report-only", action="store_true", help="rewrite tradeoff.md and .png from tradeoff.json")
+    ap.add_argument("--report-only", action="store_true", help="apply the rule to the runs in tradeoff.json and "
+                    "rewrite tradeoff.md and .png")
     args = ap.parse_args(argv)
     out = Path(args.out)
     path = out / "tradeoff.json"
@@ -339,6 +349,12 @@ def main(argv=None) -> int:
                                         settings=summarise(case, knob, rows, finest), raw=rows)
                 out.mkdir(parents=True, exist_ok=True)
                 path.write_text(json.dumps(doc, indent=1) + "\n")
+    else:
+        # the rule and the references as written now, applied to the stored runs
+        for run in doc["runs"].values():
+            knob = CASES[run["case"]]["knobs"].get(run["knob"])
+            if knob is not None and run.get("raw"):
+                run["settings"] = summarise(run["case"], run["knob"], run["raw"], knob[1])
     doc["quantity_names"] = {c: [q[0] for q in spec["quantities"]] for c, spec in CASES.items()}
     path.write_text(json.dumps(doc, indent=1) + "\n")
     from tradeoff_report import write
