@@ -192,12 +192,14 @@ def build_neighbor_list(
     n_rows: int,
     radius: float,
     nl: NeighborList,
+    warn_count: int,
     overflow: wp.array(dtype=wp.int32),
 ):
     """Every particle j with |x_i - x_j| < ``radius`` (strict, itself included) for each particle
     i < ``n_rows``, in the order of the grid walk: a sweep over the list visits the pairs in the order a
     grid walk would, so its sums are the same bitwise. Overflow: the count is capped at the capacity and
-    ``overflow`` = [1, largest count] (read by the solver's check)."""
+    ``overflow[0]`` = 1 (read by the solver's check); ``overflow[1]`` the largest count from ``warn_count``
+    up, over every build (the run's near-capacity warning)."""
     slot = wp.tid()
     i = grid.sorted_ids[slot]
     if i >= n_rows:
@@ -218,8 +220,9 @@ def build_neighbor_list(
             if n < cap:
                 nl.nbr[n, row] = j
             n += 1
+    if n >= warn_count:
+        wp.atomic_max(overflow, 1, n)
     if n > cap:
         wp.atomic_max(overflow, 0, 1)
-        wp.atomic_max(overflow, 1, n)
         n = cap
     nl.count[row] = n

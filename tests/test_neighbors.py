@@ -122,8 +122,12 @@ def test_grid_walk_visits_rows_in_dz_dy_order_and_slots_in_sorted_order():
     nl.count = wp.zeros(n, dtype=wp.int32, device="cpu")
     nl.row_of_slot = wp.array(np.arange(n, dtype=np.int32), device="cpu")
     overflow = wp.zeros(2, dtype=wp.int32, device="cpu")
-    wp.launch(nk.build_neighbor_list, dim=n, inputs=[g.view, xa, n, r, nl, overflow], device="cpu")
+    warn = 40
+    wp.launch(nk.build_neighbor_list, dim=n, inputs=[g.view, xa, n, r, nl, warn, overflow], device="cpu")
     assert overflow.numpy()[0] == 0
+    # the peak from the warning count up: the longest list, or 0 where none reached it
+    longest = int(nl.count.numpy().max())
+    assert overflow.numpy()[1] == (longest if longest >= warn else 0)
     ids, start, end = g.values.numpy()[:n], g.cell_start.numpy(), g.cell_end.numpy()
     dims = np.array(g.dims)
     lo = np.array([g.view.lo[0], g.view.lo[1], g.view.lo[2]], np.float32)

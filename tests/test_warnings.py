@@ -60,6 +60,26 @@ def test_water_list_near_capacity_warns(tmp_path):
     assert s["list_fill_max"]["water.neighbor_capacity"]["longest"] == fill["longest"]
 
 
+def test_list_fill_keeps_the_peak_of_every_build():
+    """The near-capacity warning reads the longest list of any build from 90 % of the capacity up, not only
+    the lists standing at a frame: a peak between two frames is still reported."""
+    from warp_sphdem.scene.loading import load_scene
+    from warp_sphdem.simulation import Simulation
+    from warp_sphdem.solvers.base import warn_count
+
+    assert warn_count(62) == 56 and warn_count(10) == 9 and warn_count(1) == 1
+    sc = load_scene("hydrostatic", resolution="ci", overrides=["water.neighbor_capacity=62"]).scene
+    sim = Simulation(sc, "cpu", log=lambda m: None)
+    sim.advance(2)
+    water = sim.solvers["water"]
+    longest, cap = water.list_fill()
+    assert cap == 62 and 56 <= longest <= 62
+    water.nl.count.zero_()  # the lists as if they had shrunk since: the build's peak stays
+    assert water.list_fill() == (longest, 62)
+    sim.advance(1)
+    assert water.list_fill()[0] >= longest
+
+
 class _Lists:
     def __init__(self, n, cap):
         self.n, self.cap = n, cap

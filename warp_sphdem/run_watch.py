@@ -3,8 +3,8 @@ to stderr; the status stays "completed").
 
 - a PPE solve that ended unconverged (``cg_unconverged_steps`` > 0 in the water solver's statistics);
 - a neighbour list that reached ``LIST_FILL_WARN`` of its capacity (the DEM contact list against
-  ``soil.contact_capacity``, the water list against ``water.neighbor_capacity``; their longest list is
-  sampled at every output frame);
+  ``soil.contact_capacity``, the water list against ``water.neighbor_capacity``): every list build on
+  the device records the longest list from that fill up, read at every output frame;
 - a ``water.ppe_tolerance`` below the float32 floor of the pressure solve (``PPE_FLOAT32_FLOOR``).
 
 With ``time.stop_on_warning`` the first frame where one holds stops the run instead (``WarningStop``).
@@ -12,11 +12,9 @@ With ``time.stop_on_warning`` the first frame where one holds stops the run inst
 
 from __future__ import annotations
 
-__all__ = ["LIST_FILL_WARN", "PPE_FLOAT32_FLOOR", "LIST_KEYS", "RunWatch", "WarningStop"]
+from warp_sphdem.solvers.base import LIST_FILL_WARN
 
-# fraction of a neighbour list's capacity at which the run warns: a list this full is one denser packing
-# or one faster compression away from the overflow that stops a run
-LIST_FILL_WARN = 0.9
+__all__ = ["LIST_FILL_WARN", "PPE_FLOAT32_FLOOR", "LIST_KEYS", "RunWatch", "WarningStop"]
 
 # float32 pressure solves: the true relative residual |b - K p| / |b| stays near 2e-6 however far the
 # CG's recursive residual falls (docs/extremes.md); a tolerance below this floor is warned of
@@ -33,7 +31,8 @@ class WarningStop(RuntimeError):
 class RunWatch:
     """The run warnings: PPE solves that ended unconverged (the water solver's cumulative
     ``cg_unconverged_steps``, which travels with a checkpoint) and the longest neighbour list of each solver
-    that has one (``list_fill()``), sampled at each output frame against ``LIST_FILL_WARN`` of its capacity."""
+    that has one (``list_fill()``: the peak of every build on the device), read at each output frame against
+    ``LIST_FILL_WARN`` of its capacity."""
 
     def __init__(self, sim):
         self.sim = sim

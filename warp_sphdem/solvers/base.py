@@ -4,7 +4,18 @@ were given, never the simulation."""
 
 from __future__ import annotations
 
-__all__ = ["Solver"]
+import math
+
+__all__ = ["Solver", "LIST_FILL_WARN", "warn_count"]
+
+# fraction of a neighbour list's capacity at which the run warns: a list this full is one denser packing
+# or one faster compression away from the overflow that stops a run
+LIST_FILL_WARN = 0.9
+
+
+def warn_count(capacity: int) -> int:
+    """The list length from which a build records its peak for the near-capacity warning."""
+    return max(1, math.ceil(LIST_FILL_WARN * capacity - 1e-9))
 
 
 class Solver:
@@ -34,7 +45,8 @@ class Solver:
         naming the scene key); ``step`` is the current step number, for the message. Synchronises."""
 
     def list_fill(self) -> tuple[int, int] | None:
-        """(longest neighbour list now, its capacity), or None for a solver without a list. Synchronises."""
+        """(longest neighbour list of any build so far that reached :func:`warn_count`, else the longest
+        now; its capacity), or None for a solver without a list. Synchronises."""
         return None
 
     def stats(self) -> dict:

@@ -42,7 +42,7 @@ from warp_sphdem.kernels.solvers.dem import neighbors as dn
 from warp_sphdem.neighbors import NeighborGrid
 from warp_sphdem.scene.config import SceneError
 from warp_sphdem.solvers import cohesion as _coh
-from warp_sphdem.solvers.base import Solver
+from warp_sphdem.solvers.base import Solver, warn_count
 from warp_sphdem.solvers.dem_views import ContactViews, live_slots
 from warp_sphdem.state import Particles
 
@@ -264,7 +264,7 @@ class DemSolver(ContactViews, Solver):
                           self.capacity, self.stride, cp.cohesion, self.rank,
                           self.count[0], self.entry[0], self.xi_h[0], self.bvol[0], self.bforce[0],
                           self.order, self.count[1], self.entry[1], self.xi_h[1], self.bvol[1], self.bforce[1],
-                          self.x_build, self.overflow],
+                          self.x_build, warn_count(self.capacity), self.overflow],
                   device=self.device)
         for a in (self.count, self.entry, self.xi_h, self.bvol, self.bforce):
             wp.copy(a[0], a[1])

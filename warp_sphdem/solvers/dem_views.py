@@ -90,7 +90,8 @@ class ContactViews:
 
     def list_fill(self) -> tuple[int, int]:
         """(longest neighbour list now, ``soil.contact_capacity``): the run's near-capacity warning (host)."""
-        return (int(self.list_lengths().max()) if self.p.count else 0), self.capacity
+        now = int(self.list_lengths().max()) if self.p.count else 0
+        return max(now, min(int(self.overflow.numpy()[1]), self.capacity)), self.capacity
 
     def energy(self) -> dict:
         """Mechanical energy in J (host, O(N^2) in the pair search: for tests with a few hundred particles):

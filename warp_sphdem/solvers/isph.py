@@ -41,7 +41,7 @@ from warp_sphdem.kernels.solvers.isph import ppe as ppek
 from warp_sphdem.kernels.solvers.isph import predictor as pred
 from warp_sphdem.kernels.solvers.isph.kernel import SphParams
 from warp_sphdem.neighbors import NeighborGrid
-from warp_sphdem.solvers.base import Solver
+from warp_sphdem.solvers.base import Solver, warn_count
 from warp_sphdem.solvers.isph_ppe import PpeSystem
 from warp_sphdem.solvers.isph_walls import WALL_LAYERS, boundary_particles
 from warp_sphdem.state import Particles
@@ -220,7 +220,7 @@ class IsphSolver(Solver):
         wp.utils.array_scan(self.slot_flag, self.slot_rank, inclusive=False)
         self._launch(ppek.fluid_ranks, [g, self.prm.n_fluid, self.slot_rank, self.rank_of, self.perm])
         self._launch(nbk.build_neighbor_list, [g, self.x_all, self.prm.n_fluid, self.radius, self.nl,
-                                               self.nl_overflow])
+                                               warn_count(self.nl_capacity), self.nl_overflow])
 
     def stage_predictor(self, dt: float):
         p, f, g = self.p, self.p.fields, self.grid.view
@@ -303,7 +303,8 @@ class IsphSolver(Solver):
 
     def list_fill(self) -> tuple[int, int]:
         """(longest neighbour list now, ``water.neighbor_capacity``): the run's near-capacity warning (host)."""
-        return (int(self.nl.count.numpy().max()) if self.prm.n_fluid else 0), self.nl_capacity
+        now = int(self.nl.count.numpy().max()) if self.prm.n_fluid else 0
+        return max(now, min(int(self.nl_overflow.numpy()[1]), self.nl_capacity)), self.nl_capacity
 
     def stats(self) -> dict:
         return {"ppe_mode": "ell", "ppe_preconditioner": self.preconditioner, "wall_particles": self.n_wall,

@@ -101,6 +101,7 @@ def build_list(
     bvol_new: wp.array(dtype=float),
     bforce_new: wp.array(dtype=float),
     x_build: wp.array(dtype=wp.vec3),
+    warn_count: int,
     overflow: wp.array(dtype=wp.int32),
 ):
     t = wp.tid()
@@ -163,9 +164,12 @@ def build_list(
                 bforce_new[kn] = bf
         cnt += 1
     count_new[t] = wp.min(cnt, capacity)
+    # overflow = [1 once a list overflowed, the longest list from warn_count up]: the run's near-capacity
+    # warning sees the peak of every build, not only the lists standing at an output frame
+    if cnt >= warn_count:
+        wp.atomic_max(overflow, 1, cnt)
     if cnt > capacity:
         wp.atomic_max(overflow, 0, 1)
-        wp.atomic_max(overflow, 1, cnt)
 
 
 @wp.kernel
