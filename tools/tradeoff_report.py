@@ -42,9 +42,10 @@ def markdown(doc: dict, quantity_names: dict) -> str:
         lines += [f"## {run['case']} / {run['knob']} ({run['device_name']}, resolution `{run['resolution']}`, "
                   f"{run['fills']} fills, Warp {run['warp_version']}, commit {run['commit']}, {run['date']})", ""]
         qn = quantity_names.get(run["case"]) or list(run["settings"][0]["q"])
+        ov = any(st.get("overlap_max_rel") is not None for st in run["settings"])
         lines.append("| setting | cost [wall s/sim s] | set-up [s] | first frame [s] | error | "
-                     + " | ".join(qn) + " | flags |")
-        lines.append("|" + " --- |" * (6 + len(qn)))
+                     + " | ".join(qn) + (" | max overlap / (r_i + r_j)" if ov else "") + " | flags |")
+        lines.append("|" + " --- |" * (6 + len(qn) + ov))
         for s in run["settings"]:
             def fmt(n):
                 qv = s["q"][n]
@@ -60,8 +61,11 @@ def markdown(doc: dict, quantity_names: dict) -> str:
                     if s["cost_wall_s_per_sim_s"] else "-")
             err = f"{s['error']:.3g}" if s["error"] is not None else "-"
             fl = "; ".join(s["flags"] + s["status"]) or ""
+            olap = ""
+            if ov:
+                olap = f" | {s['overlap_max_rel']:.3g}" if s.get("overlap_max_rel") is not None else " | -"
             lines.append(f"| {lab} | {cost} | {s['setup_s'] or 0:.2f} | {s['first_frame_s'] or 0:.2f} | {err} | "
-                         + " | ".join(fmt(n) for n in qn) + f" | {fl} |")
+                         + " | ".join(fmt(n) for n in qn) + olap + f" | {fl} |")
         lines.append("")
     return "\n".join(lines) + "\n"
 
