@@ -17,7 +17,8 @@ measured difference); later, a chaotic flow keeps only statistical agreement (th
 0.8 s differs by about 3 %, as two one-rank runs of slightly different packings do). The discharged mass
 up to 0.1 s, a count of retired grains times their masses, agrees exactly.
 
-Water (dam-break and ground-collapse at ci): the ranks solve the PPE by Jacobi-CG on the host in float64 with dot products summed
+Water (dam-break and ground-collapse at ci): the ranks solve the PPE by Jacobi-CG (or, where the scene's PPE
+uses the multigrid, CG with a rank-local cycle) on the host in float64 with dot products summed
 over ranks, where one rank runs it on the device in float32; both stop at |r| <= 1e-6 |b|, so the pressures
 differ within that tolerance and the iteration counts by at most one. The flow is not chaotic: the positions
 differ by 7e-9 m at 0.05 s and 2.5e-6 m at 0.15 s on 2 and 4 ranks (the spacing is 7.1e-3 m). The case runs to
@@ -160,6 +161,28 @@ def test_dam_break_solves_the_pressure_across_ranks(tmp_path_factory, n):
     assert wn["cg_unconverged_steps"] == 0 and abs(wn["cg_iterations_mean"] - w1["cg_iterations_mean"]) <= 1.0
     assert abs(sn["metrics"]["volume_drift_rel"] - s1["metrics"]["volume_drift_rel"]) <= 1e-5
     assert sn["solver_stats"]["parallel"]["ranks"] == n
+
+
+def test_rank_local_multigrid_solves_the_same_pressure_in_fewer_iterations(tmp_path):
+    """``water.ppe_preconditioner = "multigrid"`` across 2 ranks: CG with each rank's hybrid cycle over its
+    own rows. The flow is the one-rank multigrid run's (positions within the dam-break tolerance; measured
+    1.5e-8 m on 2 ranks, 2.2e-8 on 4) and the iterations lie between the one-rank cycle's and Jacobi's
+    (measured, mean per step to 0.05 s: 17.6 one rank, 20.2 on 2 ranks, 23.2 on 4, Jacobi 28.6): the
+    rank-local cycle does not see across the slab face."""
+    import json
+
+    scene = ["dam-break", "--resolution", "ci", "--end-time", "0.05"]
+    mg = ["--set", "water.ppe_preconditioner=multigrid"]
+    run_scene(1, tmp_path / "mg1", *scene, *mg)
+    run_scene(2, tmp_path / "mg2", *scene, *mg)
+    run_scene(1, tmp_path / "jacobi1", *scene, "--set", "water.ppe_preconditioner=jacobi")
+    assert_same_run(tmp_path / "mg1", tmp_path / "mg2", tol=1e-5, phase="water")
+    s1, s2, sj = (json.loads((tmp_path / k / "summary.json").read_text()) for k in ("mg1", "mg2", "jacobi1"))
+    assert s2["solver_stats"]["parallel"]["ppe"] == "multigrid-cg across ranks"
+    it1, it2, itj = (s["solver_stats"]["water"]["cg_iterations_mean"] for s in (s1, s2, sj))
+    assert s2["solver_stats"]["water"]["cg_unconverged_steps"] == 0
+    assert it1 <= it2 <= 0.8 * itj
+    assert abs(s2["metrics"]["volume_drift_rel"] - s1["metrics"]["volume_drift_rel"]) <= 1e-5
 
 
 @pytest.mark.parametrize("n", [2, 4])

@@ -33,7 +33,7 @@ class CoupledDomain:
         self.water = WaterDomain(sim, halo=reach, announce=False)
         if self.comm.Get_rank() == 0:
             sim.log(f"{transport(str(sim.device))}; soil and water split into {self.size} slabs along "
-                    f"{'xyz'[self.soil.slabs.axis]} (halo {reach:.3g} m); PPE: Jacobi-CG across ranks")
+                    f"{'xyz'[self.soil.slabs.axis]} (halo {reach:.3g} m); PPE: {self.water.pcg_name()} across ranks")
 
     def advance_phases(self, dt: float, substeps: int):
         s, w = self.soil, self.water
@@ -58,7 +58,7 @@ class CoupledDomain:
 
     def stats(self) -> dict:
         return {"ranks": self.size, "soil": self.soil.slabs.stats(), "water": self.water.slabs.stats(),
-                "ppe": "jacobi-cg across ranks"}
+                "ppe": self.water.ppe_key()}
 
     def after_load(self):
         self.soil.after_load()

@@ -8,11 +8,15 @@ predicted velocity reads their densities, a row of the PPE reads the predicted v
 step's exchange overwrites them from their owners.
 
 PPE. Each rank assembles the system of the water it holds (``ppe_assemble``, as on one rank) and keeps
-the rows of its owned particles. Jacobi-preconditioned conjugate gradients run over those rows, on the
-host in float64: each iteration exchanges the search direction of the owned particles that are ghosts
-elsewhere (the halo exchange of the mat-vec) and sums the dot products over all ranks (``allreduce``); the
-stopping rule is one rank's, |r| <= ``water.ppe_tolerance`` |b| over the whole system. The multigrid
-preconditioner is not used across ranks (a rank-local cycle would change the iteration count per rank).
+the rows of its owned particles. Preconditioned conjugate gradients run over those rows, on the host in
+float64: each iteration exchanges the search direction of the owned particles that are ghosts elsewhere
+(the halo exchange of the mat-vec) and sums the dot products over all ranks (``allreduce``); the stopping
+rule is one rank's, |r| <= ``water.ppe_tolerance`` |b| over the whole system. The preconditioner is the
+scene's: Jacobi, or where ``water.ppe_preconditioner`` resolves to the multigrid, a rank-local one: the
+hybrid cycle (M = w D^-1 + P V_c P^T, no pass over the fine matrix) over the owned rows alone, the ghost
+rows in no aggregate. That is the block of M on each rank's rows, symmetric positive definite as a whole,
+so CG stays valid; it sees no coupling across a slab face, so the iterations grow with the rank count
+(``tests/test_mpi.py`` measures them against one rank's cycle and against Jacobi).
 The free-surface count and the pinned particle of a closed box are reduced before the PPE is assembled,
 and the pressures of the ghosts come from their owners before the corrector.
 
@@ -30,6 +34,7 @@ from warp_sphdem.parallel.comm import communicator, exchange, transport
 from warp_sphdem.parallel.dem_domain import longest_axis, reduce_flags
 from warp_sphdem.parallel.rows import PhaseRows
 from warp_sphdem.parallel.slabs import Slabs
+from warp_sphdem.solvers.multigrid import AggregationMultigrid
 
 __all__ = ["WaterDomain", "HALO_KERNEL_RADII"]
 
@@ -48,11 +53,26 @@ class WaterDomain:
         self.own_halo = HALO_KERNEL_RADII * float(self.water.radius)
         self.slabs = Slabs(self.comm, rows, longest_axis(sim.scene), halo or self.own_halo, rows.names())
         self.cg_iterations = 0
+        self.mg = None
+        w = self.water
+        if w.preconditioner == "multigrid":
+            m = max(w.ppe.n, 1)
+            self.mg = AggregationMultigrid(w.grid, m, w.device, cycle="hybrid")
+            self._mg_r = wp.zeros(m, dtype=float, device=w.device)
+            self._mg_z = wp.zeros(m, dtype=float, device=w.device)
+            self._mg_dirichlet = wp.zeros_like(w.dirichlet)
         self.slabs.from_rank0()
         self._mass_from_rank0()
         if announce and self.comm.Get_rank() == 0:
             sim.log(f"{transport(str(sim.device))}; water split into {self.size} slabs along "
-                    f"{'xyz'[self.slabs.axis]} (halo {self.slabs.halo:.3g} m); PPE: Jacobi-CG across ranks")
+                    f"{'xyz'[self.slabs.axis]} (halo {self.slabs.halo:.3g} m); PPE: {self.pcg_name()} across ranks")
+
+    def pcg_name(self) -> str:
+        return "CG with a rank-local multigrid (hybrid cycle)" if self.mg is not None else "Jacobi-CG"
+
+    def ppe_key(self) -> str:
+        """The solve across ranks, for ``summary.json``."""
+        return "multigrid-cg across ranks" if self.mg is not None else "jacobi-cg across ranks"
 
     def advance_phases(self, dt: float, substeps: int):
         """One ISPH step on this rank's slab (host synchronisation at each exchange)."""
@@ -107,8 +127,29 @@ class WaterDomain:
             if g is not None:
                 vec[rank_of[g[0]]] = g[1]
 
+    def _preconditioner(self, own, inv_diag, slot_flag, slot_rank, perm, dirichlet):
+        """z = M r over the owned rows (rank space ``own``): Jacobi, or the rank-local multigrid built on this
+        step's system with every row this rank does not own held out of the aggregates."""
+        if self.mg is None:
+            return lambda r: inv_diag * r
+        ppe, n = self.water.ppe, self.slabs.n
+        local = dirichlet.numpy().copy()
+        local[:n][~self.slabs.owned] = 1
+        self._mg_dirichlet.assign(local)
+        self.mg.setup(slot_flag, slot_rank, perm, self._mg_dirichlet, ppe.ell_cols, ppe.ell_vals, ppe.ell_len,
+                      ppe.diag_r, ppe.inv_diag_r)
+        full = np.zeros(self._mg_r.shape[0], np.float32)  # the rows of other ranks stay 0: a block of M
+
+        def apply(r):
+            full[own] = r
+            self._mg_r.assign(full)
+            self.mg.apply(self._mg_r, self._mg_z)
+            return self._mg_z.numpy()[own].astype(np.float64)
+
+        return apply
+
     def _solve(self, slot_flag, slot_rank, perm, dirichlet, pressure):
-        """Jacobi-PCG over the owned rows of the assembled system; P of the owned particles (the hook of
+        """PCG over the owned rows of the assembled system; P of the owned particles (the hook of
         ``IsphSolver.stage_ppe``)."""
         ppe = self.water.ppe
         rank_of = self.water.rank_of.numpy()
@@ -120,12 +161,13 @@ class WaterDomain:
         b = ppe.rhs_r.numpy()[own].astype(np.float64)
         x = ppe.x_r.numpy().astype(np.float64)
         self._halo(x, rank_of)
+        precondition = self._preconditioner(own, inv_diag, slot_flag, slot_rank, perm, dirichlet)
 
         def matvec(v):
             return diag * v[own] + (vals * v[cols]).sum(axis=0)
 
         r = b - matvec(x)
-        z = inv_diag * r
+        z = precondition(r)
         d = np.zeros_like(x)
         d[own] = z
         bb, rr, rz = self._sum(b @ b, r @ r, r @ z)
@@ -137,7 +179,7 @@ class WaterDomain:
             alpha = rz / self._sum(d[own] @ q)[0]
             x[own] += alpha * d[own]
             r -= alpha * q
-            z = inv_diag * r
+            z = precondition(r)
             rr, rz_new = self._sum(r @ r, r @ z)
             d[own] = z + (rz_new / rz) * d[own]
             rz = rz_new
@@ -157,7 +199,7 @@ class WaterDomain:
         reduce_flags(self.comm, self.sim.status, (self.water.nl_overflow, self.water.ppe.overflow))
 
     def stats(self) -> dict:
-        return {"ranks": self.size, **self.slabs.stats(), "ppe": "jacobi-cg across ranks"}
+        return {"ranks": self.size, **self.slabs.stats(), "ppe": self.ppe_key()}
 
     def after_load(self):
         self.slabs.reset()
