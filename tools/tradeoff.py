@@ -96,6 +96,7 @@ CASES = {
             "dem_steps_per_contact": ([(f"N={n}", [f"time.dem_steps_per_contact={n}"]) for n in (40, 20, 10)], 0),
             "cfl": ([(f"cfl={c}", [f"time.cfl={c}"]) for c in (0.1, 0.2, 0.4)], 0),
             "ppe_tolerance": ([(f"tol={t:g}", [f"water.ppe_tolerance={t}"]) for t in (1e-6, 1e-4, 1e-2)], 0),
+            "stiffness": ([(f"k x{f:g}", [f"soil.stiffness*={f}"]) for f in (4.0, 1.0, 0.25)], 0),
         }),
 }
 
