@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["Solver", "LIST_FILL_WARN", "warn_count"]
+__all__ = ["Solver", "LIST_FILL_WARN", "warn_count", "list_peak"]
 
 # fraction of a neighbour list's capacity at which the run warns: a list this full is one denser packing
 # or one faster compression away from the overflow that stops a run
@@ -16,6 +16,12 @@ LIST_FILL_WARN = 0.9
 def warn_count(capacity: int) -> int:
     """The list length from which a build records its peak for the near-capacity warning."""
     return max(1, math.ceil(LIST_FILL_WARN * capacity - 1e-9))
+
+
+def list_peak(now: int, overflow, capacity: int) -> tuple[int, int]:
+    """``list_fill()`` of a solver whose builds record their peak in ``overflow[1]`` (from :func:`warn_count`
+    up): (that peak, else the longest list ``now``; the capacity). Synchronises."""
+    return max(int(now), min(int(overflow.numpy()[1]), int(capacity))), int(capacity)
 
 
 class Solver:

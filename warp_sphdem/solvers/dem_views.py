@@ -10,6 +10,7 @@ import warp as wp
 
 from warp_sphdem.kernels.solvers.dem import contact as dc
 from warp_sphdem.kernels.solvers.dem import walls as dw
+from warp_sphdem.solvers.base import list_peak
 
 __all__ = ["ContactViews", "live_slots"]
 
@@ -89,9 +90,8 @@ class ContactViews:
         return self.count[0].numpy()[self.rank.numpy()[: self.p.count]]
 
     def list_fill(self) -> tuple[int, int]:
-        """(longest neighbour list now, ``soil.contact_capacity``): the run's near-capacity warning (host)."""
-        now = int(self.list_lengths().max()) if self.p.count else 0
-        return max(now, min(int(self.overflow.numpy()[1]), self.capacity)), self.capacity
+        """(longest list of any build, ``soil.contact_capacity``): the run's near-capacity warning (host)."""
+        return list_peak(int(self.list_lengths().max()) if self.p.count else 0, self.overflow, self.capacity)
 
     def energy(self) -> dict:
         """Mechanical energy in J (host, O(N^2) in the pair search: for tests with a few hundred particles):

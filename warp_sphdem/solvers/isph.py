@@ -41,7 +41,7 @@ from warp_sphdem.kernels.solvers.isph import ppe as ppek
 from warp_sphdem.kernels.solvers.isph import predictor as pred
 from warp_sphdem.kernels.solvers.isph.kernel import SphParams
 from warp_sphdem.neighbors import NeighborGrid
-from warp_sphdem.solvers.base import Solver, warn_count
+from warp_sphdem.solvers.base import Solver, list_peak, warn_count
 from warp_sphdem.solvers.isph_ppe import PpeSystem
 from warp_sphdem.solvers.isph_walls import WALL_LAYERS, boundary_particles
 from warp_sphdem.state import Particles
@@ -302,9 +302,9 @@ class IsphSolver(Solver):
                 f"by step {step}); allowed: 16 .. 512, set at least {int(ov[1])}")
 
     def list_fill(self) -> tuple[int, int]:
-        """(longest neighbour list now, ``water.neighbor_capacity``): the run's near-capacity warning (host)."""
-        now = int(self.nl.count.numpy().max()) if self.prm.n_fluid else 0
-        return max(now, min(int(self.nl_overflow.numpy()[1]), self.nl_capacity)), self.nl_capacity
+        """(longest list of any build, ``water.neighbor_capacity``): the run's near-capacity warning (host)."""
+        return list_peak(int(self.nl.count.numpy().max()) if self.prm.n_fluid else 0, self.nl_overflow,
+                         self.nl_capacity)
 
     def stats(self) -> dict:
         return {"ppe_mode": "ell", "ppe_preconditioner": self.preconditioner, "wall_particles": self.n_wall,
