@@ -215,10 +215,24 @@ def test_one_rank_imports_no_mpi():
 
 
 def test_unsupported_scene_is_refused(tmp_path):
-    r = mpirun(2, ["-m", "warp_sphdem", "run", "free-fall", "--out", tmp_path / "r"], timeout=180)
-    assert r.returncode == 2
-    assert "MPI ranks needs a scene of DEM soil, water or both coupled, without a groundwater supply" in r.stderr
+    r = mpirun(2, ["-m", "warp_sphdem", "run", "ground-collapse", "--resolution", "ci", "--set", "water.supply.level=0.05",
+                   "--set", 'water.supply.walls=["x-", "x+"]', "--out", tmp_path / "r"], timeout=180)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "MPI ranks needs a scene of soil, water or both coupled, without a groundwater supply" in r.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_free_fall_splits_without_ghosts(tmp_path):
+    """Ballistic grains read no neighbour: on 2 ranks every frame is bitwise the one-rank run's, and the
+    grains, thrown along +x, migrate."""
+    for n in (1, 2):
+        run_scene(n, tmp_path / f"n{n}", "free-fall", "--resolution", "ci")
+    assert_same_run(tmp_path / "n1", tmp_path / "n2", tol=0.0)
+    import json
+
+    s1, s2 = (json.loads((tmp_path / f"n{n}" / "summary.json").read_text()) for n in (1, 2))
+    assert s2["metrics"] == s1["metrics"]
+    assert s2["solver_stats"]["parallel"]["migrations"] > 0
 
 
 def test_checkpoint_of_two_ranks_resumes_on_one_and_four(runs, tmp_path):

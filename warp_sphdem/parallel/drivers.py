@@ -10,7 +10,9 @@ __all__ = ["driver_for"]
 def driver_for(sim):
     """The soil's :class:`~.dem_domain.DemDomain` for a scene of DEM soil alone, the water's
     :class:`~.water_domain.WaterDomain` for water alone, :class:`~.coupled_domain.CoupledDomain` for both
-    coupled; else a SceneError that names what runs across ranks."""
+    coupled, :class:`~.ballistic_domain.BallisticDomain` for soil without contacts; else a SceneError that
+    names what runs across ranks."""
+    from warp_sphdem.solvers.ballistic import BallisticSolver
     from warp_sphdem.solvers.dem import DemSolver
 
     soil = sim.solvers.get("soil")
@@ -27,7 +29,11 @@ def driver_for(sim):
         from warp_sphdem.parallel.water_domain import WaterDomain
 
         return WaterDomain(sim)
+    if sim.water is None and isinstance(soil, BallisticSolver):
+        from warp_sphdem.parallel.ballistic_domain import BallisticDomain
+
+        return BallisticDomain(sim)
     from warp_sphdem.parallel.comm import communicator
 
     raise SceneError(f"{sim.scene.scene.name}: running on {communicator().Get_size()} MPI ranks needs a scene of "
-                     f"DEM soil, water or both coupled, without a groundwater supply; run this scene on one rank")
+                     f"soil, water or both coupled, without a groundwater supply; run this scene on one rank")
