@@ -1,9 +1,9 @@
 """MPI start-up, each rank's device, how arrays travel, and what happens when a rank fails.
 
 mpi4py is imported here only, and only with more than one rank. Each rank takes ``cuda:<local rank>``
-(modulo the GPUs of its host) where GPUs exist, else ``cpu``. Arrays cross ranks as host buffers
-(``numpy`` copies of the device arrays, sent by mpi4py): the one transport that every MPI has; the start-up
-line names it.
+(modulo the GPUs of its host) where GPUs exist, else ``cpu``. Rows cross ranks as host buffers sent by
+mpi4py, the one transport that every MPI has: on a GPU only the rows that travel are gathered on the device
+and staged through pinned host memory (:mod:`.rows`); the start-up line names the transport.
 
 Failure: an exception on any rank prints ``warp-sphdem: rank R of N failed: <cause>`` and calls
 ``MPI_Abort``, which ends every rank with a non-zero status (the launcher reports it). A watchdog thread
@@ -54,7 +54,8 @@ def transport(device: str) -> str:
     from mpi4py import MPI
 
     lib = MPI.Get_library_version().strip().splitlines()[0]
-    where = "host buffers" if device == "cpu" else "host staging (device arrays copied through host memory)"
+    where = ("host buffers" if device == "cpu"
+             else "pinned host buffers (the rows that travel gathered and scattered on the device)")
     return f"{world().size} MPI ranks ({lib}); transport: {where}"
 
 

@@ -9,11 +9,18 @@ bridge counts, and its Verlet-list entries with their history, stored at the par
 ``t = rank[i]`` (``s * stride + t``, see ``kernels/solvers/dem/neighbors.py``). The list position differs
 between ranks (each sorts its own particles), so entries are read at the sender's position and written at
 the receiver's; the receiver's next list build carries the history on as on one rank.
+
+Transport. On a GPU the rows are gathered and scattered on the device (Warp indexed arrays), so only the
+rows that travel cross host memory, through pinned buffers that grow as needed: a device-to-host copy of
+the gathered rows before a send and a host-to-device copy before the scatter. On the CPU the rows are read
+and written through numpy views of the arrays. ``on_device=True`` takes the device path on the CPU too
+(unpinned), which is how the tests compare the two paths.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import warp as wp
 
 __all__ = ["PhaseRows", "GHOST_FIELDS", "SUBSTEP_FIELDS"]
 
@@ -26,7 +33,7 @@ SUBSTEP_FIELDS = ("x", "v", "omega", "nbridge0", "nbridge1")
 class PhaseRows:
     """The rows of one phase's particles; with ``dem`` (the soil's solver) its list rows too."""
 
-    def __init__(self, particles, dem=None):
+    def __init__(self, particles, dem=None, on_device: bool = False):
         p, self.dem = particles, dem
         self.n = p.count
         self.slot = {"x": p.x, "v": p.v, "active": p.active, "saturation": p.saturation}
@@ -41,6 +48,9 @@ class PhaseRows:
             if dem.params.cohesion:
                 self.listed.update({"bvol": (dem.bvol[0], dem.capacity), "bforce": (dem.bforce[0], dem.capacity)})
         self.device = p.x.device
+        self.on_device = not self.device.is_cpu or bool(on_device)  # a device array has no host view
+        self.pinned = not self.device.is_cpu
+        self._stage = {}
 
     def names(self):
         return list(self.slot) + list(self.slot_strided) + list(self.listed)
@@ -50,9 +60,60 @@ class PhaseRows:
         h = a.numpy()
         return h.reshape((k, self.dem.stride) + h.shape[1:])
 
+    # ---- the device path: indexed views of the arrays, staged through (pinned) host buffers ------------
+    def _view(self, name: str, idx: wp.array, t: wp.array | None):
+        """The rows of ``name`` at the particles ``idx`` (list positions ``t``) as a Warp indexed array:
+        shape (m, ...) for a slot field, (k, m, ...) for a strided or listed one."""
+        if name in self.slot:
+            return self.slot[name][idx]
+        a, k = self.slot_strided[name] if name in self.slot_strided else self.listed[name]
+        return a.reshape((k, self.dem.stride) + a.shape[1:])[:, idx if name in self.slot_strided else t]
+
+    def _buffer(self, name: str, like, size: int):
+        """A host buffer of ``size`` elements of ``like``'s dtype for ``name``, grown by doubling."""
+        buf = self._stage.get(name)
+        if buf is None or buf.shape[0] < size:
+            cap = max(size, 2 * (buf.shape[0] if buf is not None else 0), 64)
+            buf = wp.empty(cap, dtype=like.dtype, device="cpu", pinned=self.pinned)
+            self._stage[name] = buf
+        return buf
+
+    def _download(self, name: str, view) -> np.ndarray:
+        c = view.contiguous()
+        buf = self._buffer(name, c, c.size)
+        wp.copy(buf, c.flatten(), count=c.size)
+        h = buf.numpy()
+        return h[: c.size].reshape(c.shape + h.shape[1:]).copy()
+
+    def _upload(self, name: str, view, host: np.ndarray):
+        buf = self._buffer(name, view, view.size)
+        h = buf.numpy()
+        h[: view.size] = host.reshape((view.size,) + h.shape[1:])
+        tmp = wp.empty(view.shape, dtype=view.dtype, device=self.device)
+        wp.copy(tmp.flatten(), buf, count=view.size)
+        wp.copy(view, tmp)
+
+    def _indices(self, ids: np.ndarray):
+        idx = wp.array(np.asarray(ids, np.int32), dtype=wp.int32, device=self.device)
+        t = self.dem.rank[idx].contiguous() if self.dem is not None and self.listed else None
+        return idx, t
+
+    # ---- the rows ------------------------------------------------------------------------------------
     def get(self, ids: np.ndarray, names=None) -> dict:
         """Host copies of the rows of particles ``ids``."""
         names = names or self.names()
+        if self.on_device:
+            if len(ids) == 0:
+                return self._host_get(ids, names)
+            idx, t = self._indices(ids)
+            out = {}
+            for n in names:
+                h = self._download(n, self._view(n, idx, t))
+                out[n] = h if n in self.slot else h.swapaxes(0, 1).copy()
+            return out
+        return self._host_get(ids, names)
+
+    def _host_get(self, ids, names) -> dict:
         out = {}
         t = None
         for n in names:
@@ -72,29 +133,49 @@ class PhaseRows:
         """Write rows (from :meth:`get` on any rank) into this rank's arrays."""
         if len(ids) == 0:
             return
+        if self.on_device:
+            idx, t = self._indices(ids)
+            for n, r in rows.items():
+                self._upload(n, self._view(n, idx, t), r if n in self.slot else np.ascontiguousarray(r.swapaxes(0, 1)))
+            return
         t = None
         for n, r in rows.items():
             if n in self.slot:
-                a = self.slot[n]
-                h = a.numpy()
-                h[ids] = r
+                self.slot[n].numpy()[ids] = r
             elif n in self.slot_strided:
                 a, k = self.slot_strided[n]
-                h = self._rows(a, k)
-                h[:, ids] = r.swapaxes(0, 1)
+                self._rows(a, k)[:, ids] = r.swapaxes(0, 1)
             else:
                 if t is None:
                     t = self.dem.rank.numpy()[ids]
                 a, k = self.listed[n]
-                h = self._rows(a, k)
-                h[:, t] = r.swapaxes(0, 1)
-            if not a.device.is_cpu:  # a device array: the host copy goes back
-                a.assign(h.reshape(a.numpy().shape))
+                self._rows(a, k)[:, t] = r.swapaxes(0, 1)
 
     def set(self, name: str, ids: np.ndarray, value):
         """One slot field of ``ids`` set to ``value``."""
+        if len(ids) == 0:
+            return
+        if self.on_device:
+            view = self.slot[name][wp.array(np.asarray(ids, np.int32), dtype=wp.int32, device=self.device)]
+            self._upload(name, view, np.full((view.size,) + _tail(view), value, dtype=_np_dtype(view)))
+            return
+        self.slot[name].numpy()[ids] = value
+
+    def column(self, name: str, ids: np.ndarray | None = None) -> np.ndarray:
+        """A host copy of slot field ``name``, of the particles ``ids`` or of all."""
         a = self.slot[name]
-        h = a.numpy()
-        h[ids] = value
-        if not a.device.is_cpu:
-            a.assign(h)
+        if ids is None or not self.on_device:
+            h = a.numpy()[: self.n]
+            return h.copy() if ids is None else h[ids]
+        if len(ids) == 0:
+            return np.zeros((0,) + _tail(a), _np_dtype(a))
+        return self._download(name, a[wp.array(np.asarray(ids, np.int32), dtype=wp.int32, device=self.device)])
+
+
+def _tail(a) -> tuple:
+    """The per-element numpy shape of a Warp array's dtype (() for a scalar, (3,) for vec3)."""
+    return tuple(getattr(a.dtype, "_shape_", ()))
+
+
+def _np_dtype(a):
+    return wp.dtype_to_numpy(getattr(a.dtype, "_wp_scalar_type_", a.dtype))

@@ -48,8 +48,7 @@ class Slabs:
             self.rows.put(ids, rows)
 
     def _x_axis(self, ids=None) -> np.ndarray:
-        x = self.rows.slot["x"].numpy()[: self.n, self.axis]
-        return np.nan_to_num(x if ids is None else x[ids])
+        return np.nan_to_num(self.rows.column("x", ids)[:, self.axis])
 
     def _owner_of(self, xa: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.edges, xa, side="right")
@@ -60,7 +59,7 @@ class Slabs:
 
     def active_positions(self) -> np.ndarray:
         """The active particles' coordinates along the axis (every rank holds the whole phase here)."""
-        act = self.rows.slot["active"].numpy()[: self.n] != 0
+        act = self.rows.column("active") != 0
         return self._x_axis()[act]
 
     def decompose(self, edges=None):
