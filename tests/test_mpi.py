@@ -18,11 +18,12 @@ measured difference); later, a chaotic flow keeps only statistical agreement (th
 up to 0.1 s, a count of retired grains times their masses, agrees exactly.
 
 Water (dam-break and ground-collapse at ci): the ranks solve the PPE by Jacobi-CG (or, where the scene's PPE
-uses the multigrid, CG with a rank-local cycle) on the host in float64 with dot products summed
-over ranks, where one rank runs it on the device in float32; both stop at |r| <= 1e-6 |b|, so the pressures
-differ within that tolerance and the iteration counts by at most one. The flow is not chaotic: the positions
-differ by 7e-9 m at 0.05 s and 2.5e-6 m at 0.15 s on 2 and 4 ranks (the spacing is 7.1e-3 m). The case runs to
-0.05 s and allows 1e-5 m (0.14 % of the spacing) and 1e-5 relative in the volume.
+uses the multigrid, CG with a rank-local cycle) on their devices in float32 with the dot products summed in
+float64 over rows and ranks, where one rank sums them in float32 blocks; both stop at |r| <= 1e-6 |b|, so
+the pressures differ within that tolerance and the iteration counts by at most one. The flow is not
+chaotic: the positions differ by 7.5e-9 m at 0.05 s and 1.2e-6 m at 0.15 s on 2 and 4 ranks (the spacing is
+7.1e-3 m). The case runs to 0.05 s and allows 1e-5 m (0.14 % of the spacing) and 1e-5 relative in the
+volume.
 """
 
 from __future__ import annotations
@@ -166,7 +167,7 @@ def test_dam_break_solves_the_pressure_across_ranks(tmp_path_factory, n):
 def test_rank_local_multigrid_solves_the_same_pressure_in_fewer_iterations(tmp_path):
     """``water.ppe_preconditioner = "multigrid"`` across 2 ranks: CG with each rank's hybrid cycle over its
     own rows. The flow is the one-rank multigrid run's (positions within the dam-break tolerance; measured
-    1.5e-8 m on 2 ranks, 2.2e-8 on 4) and the iterations lie between the one-rank cycle's and Jacobi's
+    7.5e-9 m on 2 ranks, 2.2e-8 on 4) and the iterations lie between the one-rank cycle's and Jacobi's
     (measured, mean per step to 0.05 s: 17.6 one rank, 20.2 on 2 ranks, 23.2 on 4, Jacobi 28.6): the
     rank-local cycle does not see across the slab face."""
     import json
@@ -189,7 +190,7 @@ def test_rank_local_multigrid_solves_the_same_pressure_in_fewer_iterations(tmp_p
 def test_ground_collapse_couples_across_ranks(tmp_path_factory, n):
     """Soil and water coupled, split by the same slabs: the same grains and water retired at every frame
     (the discharged masses equal exactly) and the positions within the tolerances above (measured at ci to
-    0.1 s: 1.0e-5 m soil, 1.0e-6 m water; allowed 1e-4 m, 1 % of a grain, and 1e-5 m)."""
+    0.1 s: 1.0e-5 m soil, 7e-7 m water; allowed 1e-4 m, 1 % of a grain, and 1e-5 m)."""
     import json
 
     base = tmp_path_factory.getbasetemp() / "ground-collapse"

@@ -1,0 +1,1 @@
+"""Device code of the multi-rank drivers (``warp_sphdem.parallel``)."""
