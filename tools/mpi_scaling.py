@@ -60,6 +60,22 @@ def run_once(n: int, args, overrides: list, work: Path) -> dict:
             "wall_s": s["wall_time"], "s_per_step": s["wall_time"] / max(1, s["steps"])}
 
 
+def provenance(args) -> dict:
+    """What the numbers were measured with: the command, commit, Warp, MPI, cores and date."""
+    import datetime
+    import platform
+
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short=12", "HEAD"], capture_output=True,
+                            text=True).stdout.strip() or "unknown"
+    from mpi4py import MPI
+    import warp
+
+    return {"command": "python tools/mpi_scaling.py " + " ".join(sys.argv[1:]), "commit": commit,
+            "warp": warp.__version__, "mpi": MPI.Get_library_version().strip().splitlines()[0],
+            "cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+            "date": datetime.date.today().isoformat()}
+
+
 def table(mode: str, rows: list) -> str:
     base = rows[0]["s_per_step"] * rows[0]["ranks"] if mode == "strong" else rows[0]["s_per_step"]
     lines = [f"{mode} scaling ({rows[0]['device']} ranks)",
@@ -102,6 +118,7 @@ def main(argv=None) -> int:
             print(table(mode, rows), flush=True)
             results[mode] = rows
     if args.json:
+        results["provenance"] = provenance(args)
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0
 
