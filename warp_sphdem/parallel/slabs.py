@@ -120,15 +120,34 @@ class Slabs:
         present = self.owned.copy()
         present[ids[leaving & near[self.rank]]] = True
         for mig, mrows, gho, grows in got:
-            self.rows.put(mig, mrows)
+            self._take_migrants(mig, mrows)
             self.owned[mig] = True
             present[mig] = True
-            self._arrived(mig)
             self.migrated += len(mig)
             self.rows.put(gho, grows)
             present[gho] = True
         self._mask(present)
         self.sends = self._ghost_sends()
+
+    def _take_migrants(self, ids, rows: dict):
+        """The rows of particles that now belong to this rank. One that was listed here as a ghost at the
+        last list build, and present since, keeps this rank's list rows: its partners were all present
+        then (it lay within one cell of the slab, well inside the halo), its pairs' history evolved here
+        from the owner's positions and velocities as on the owner, and the build positions of both ends
+        are this rank's, so the list stays valid without a rebuild. Any other takes the owner's rows
+        whole, list entries with their history included, and forces a rebuild that carries that history
+        on by partner id."""
+        if "x_build" not in self.rows.slot or len(ids) == 0:
+            self.rows.put(ids, rows)
+            self._arrived(ids)
+            return
+        listed = self.present[ids] & (np.abs(self.rows.column("x_build", ids)).max(axis=1) < 0.1 * FAR)
+        own_list = {"x_build"} | set(self.rows.listed)
+        kept = {k: v[listed] for k, v in rows.items() if k not in own_list}
+        self.rows.put(ids[listed], kept)
+        fresh = ~listed
+        self.rows.put(ids[fresh], {k: v[fresh] for k, v in rows.items()})
+        self._arrived(ids[fresh])
 
     def _mask(self, present: np.ndarray):
         """Slots that became present are new partners; those no longer present are masked and parked."""
