@@ -37,7 +37,8 @@ def test_device_path_reads_what_the_host_path_reads(sim):
         assert a[n].shape == b[n].shape and a[n].dtype == b[n].dtype, n
         assert np.array_equal(a[n], b[n]), n
     assert np.array_equal(host.column("x", ids), dev.column("x", ids))
-    assert dev.column("x", ids[:0]).shape == (0, 3)
+    assert np.array_equal(host.column("x", ids, 2), dev.column("x", ids, 2))
+    assert dev.column("x", ids[:0]).shape == (0, 3) and dev.column("x", ids[:0], 0).shape == (0,)
 
 
 def test_device_path_writes_what_the_host_path_writes(sim):

@@ -161,15 +161,19 @@ class PhaseRows:
             return
         self.slot[name].numpy()[ids] = value
 
-    def column(self, name: str, ids: np.ndarray | None = None) -> np.ndarray:
-        """A host copy of slot field ``name``, of the particles ``ids`` or of all."""
+    def column(self, name: str, ids: np.ndarray | None = None, comp: int | None = None) -> np.ndarray:
+        """A host copy of slot field ``name`` (its component ``comp`` of a vector), of the particles ``ids``
+        or of all."""
         a = self.slot[name]
         if ids is None or not self.on_device:
             h = a.numpy()[: self.n]
+            h = h if comp is None else h[:, comp]
             return h.copy() if ids is None else h[ids]
         if len(ids) == 0:
-            return np.zeros((0,) + _tail(a), _np_dtype(a))
-        return self._download(name, a[wp.array(np.asarray(ids, np.int32), dtype=wp.int32, device=self.device)])
+            h = np.zeros((0,) + _tail(a), _np_dtype(a))
+        else:
+            h = self._download(name, a[wp.array(np.asarray(ids, np.int32), dtype=wp.int32, device=self.device)])
+        return h if comp is None else h[:, comp]
 
 
 def _tail(a) -> tuple:

@@ -48,7 +48,7 @@ class Slabs:
             self.rows.put(ids, rows)
 
     def _x_axis(self, ids=None) -> np.ndarray:
-        return np.nan_to_num(self.rows.column("x", ids)[:, self.axis])
+        return np.nan_to_num(self.rows.column("x", ids, self.axis))
 
     def _owner_of(self, xa: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.edges, xa, side="right")
