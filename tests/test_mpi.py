@@ -206,6 +206,37 @@ def test_ground_collapse_couples_across_ranks(tmp_path_factory, n):
     assert abs(mn["surface_settlement_final_m"] - m1["surface_settlement_final_m"]) <= 1e-4
 
 
+BOX_SUPPLY = ["--set", "water.supply.region=box", "--set", "water.supply.level=0.07", "--set", "water.supply.rise=0.4",
+              "--set", "water.supply.period=0.3", "--set", "water.supply.duration=0.15",
+              "--set", "water.supply.close_outlet=true", "--set", "water.supply.reserve=2e-4"]
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_groundwater_supply_places_the_same_particles_across_ranks(tmp_path_factory, n):
+    """``water.supply`` (the box region, from its reserve) across ranks: every frame has the same water
+    active and the same pass counts as one rank (the same particles on the same sites), the supplied and
+    discharged masses are equal, some particles travelled to their site's rank first, and the positions lie
+    within the coupled tolerances (measured to 0.12 s: 4.8e-5 m soil, 7.5e-7 m water on 2 and 4 ranks)."""
+    import json
+
+    base = tmp_path_factory.getbasetemp() / "supply"
+    scene = ["ground-collapse", "--resolution", "ci", "--end-time", "0.12", *BOX_SUPPLY]
+    if not (base / "n1" / "summary.json").exists():
+        run_scene(1, base / "n1", *scene)
+    run_scene(n, base / f"n{n}", *scene)
+    assert_same_run(base / "n1", base / f"n{n}", tol=1e-4, phase="soil")
+    assert_same_run(base / "n1", base / f"n{n}", tol=1e-5, phase="water")
+    f1, fn = frames(base / "n1" / "frames.h5", "water"), frames(base / f"n{n}" / "frames.h5", "water")
+    assert all(np.array_equal(f1[k]["supply_count"], fn[k]["supply_count"]) for k in f1)
+    last = max(f1)
+    assert f1[last]["supply_count"].sum() > 20
+    s1, sn = (json.loads((base / f"n{k}" / "summary.json").read_text()) for k in (1, n))
+    for key in ("supplied_water_kg", "discharged_water_kg", "reserve_water_kg", "initial_water_kg"):
+        assert sn["metrics"][key] == s1["metrics"][key], key
+    par = sn["solver_stats"]["parallel"]
+    assert par["supply_placed"] == int(f1[last]["supply_count"].sum()) and par["supply_moved"] > 0
+
+
 def test_one_rank_imports_no_mpi():
     """``mpiexec -n 1`` is the single-device path: no mpi4py, no driver."""
     code = ("import sys; from warp_sphdem import load_scene, Simulation; "
@@ -216,10 +247,10 @@ def test_one_rank_imports_no_mpi():
 
 
 def test_unsupported_scene_is_refused(tmp_path):
-    r = mpirun(2, ["-m", "warp_sphdem", "run", "ground-collapse", "--resolution", "ci", "--set", "water.supply.level=0.05",
-                   "--set", 'water.supply.walls=["x-", "x+"]', "--out", tmp_path / "r"], timeout=180)
+    r = mpirun(2, ["-m", "warp_sphdem", "run", "ground-collapse", "--resolution", "ci", "--set", "modules.coupling=false",
+                   "--out", tmp_path / "r"], timeout=180)
     assert r.returncode == 2, r.stderr[-2000:]
-    assert "MPI ranks needs a scene of soil, water or both coupled, without a groundwater supply" in r.stderr
+    assert "MPI ranks needs a scene of soil, water or both coupled; run this scene on one rank" in r.stderr
     assert not (tmp_path / "r").exists()
 
 

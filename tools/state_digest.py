@@ -2,6 +2,8 @@
 
     python tools/state_digest.py                      # every built-in scene, ci preset, CPU, 20 steps
     python tools/state_digest.py bounce dam-break --steps 50 --device cpu
+    python tools/state_digest.py ground-collapse --steps 200 --set water.supply.level=0.05 \
+        --set 'water.supply.walls=["x-","x+"]'           # with scene overrides
 
 For each scene it builds the simulation, advances ``--steps`` outer steps and prints one SHA-256 over
 every array a checkpoint holds (the particles of each phase and each solver's state, keyed as in
@@ -23,13 +25,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def digest(name: str, steps: int, device: str, resolution: str = "ci") -> tuple[str, int]:
+def digest(name: str, steps: int, device: str, resolution: str = "ci", overrides=()) -> tuple[str, int]:
     import warp as wp
 
     from warp_sphdem.scene.loading import load_scene
     from warp_sphdem.simulation import Simulation
 
-    loaded = load_scene(name, resolution=resolution)
+    loaded = load_scene(name, resolution=resolution, overrides=list(overrides))
     sim = Simulation(loaded.scene, device, log=lambda m: None)
     sim.advance(steps)
     wp.synchronize_device(sim.device)
@@ -49,6 +51,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20, help="outer steps to advance (default 20)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--resolution", default="ci", help="preset (default ci)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override (repeatable)")
     args = ap.parse_args(argv)
     import warp as wp
 
@@ -56,7 +59,7 @@ def main(argv=None) -> int:
     from warp_sphdem.scene.loading import builtin_scene_names
 
     for name in args.scenes or builtin_scene_names():
-        d, n = digest(name, args.steps, args.device, args.resolution)
+        d, n = digest(name, args.steps, args.device, args.resolution, args.set)
         print(f"{name:24s} {n:5d} {d}", flush=True)
     return 0
 

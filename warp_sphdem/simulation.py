@@ -224,7 +224,7 @@ class Simulation:
                           device=self.device)
             offset += p.count
         if self.supply is not None:
-            self.supply.step()
+            (self.parallel.supply_step if self.parallel is not None else self.supply.step)()
 
     def advance(self, k: int):
         """``k`` steps. On CUDA, runs of an even number of steps are captured once as a CUDA graph and

@@ -128,6 +128,56 @@ def supply_pool(prm: SupplyParams, step: wp.array(dtype=wp.int32), active: wp.ar
     pool[k] = i
 
 
+@wp.func
+def site_has_room(g: Grid, prm: SupplyParams, xs: wp.vec3, eps_site_s: float, x_all: wp.array(dtype=wp.vec3),
+                  active: wp.array(dtype=wp.int32), mass: wp.array(dtype=float), density: wp.array(dtype=float),
+                  porosity: wp.array(dtype=float)):
+    """Whether a site at ``xs`` takes a particle: no water within ``r_free`` and the apparent density with
+    the particle counted within ``fill_max`` eps_s rho_f."""
+    r_free2 = prm.r_free * prm.r_free
+    rho_w = float(0.0)  # sum m_j W over the water
+    vol = float(0.0)  # sum (m_j / rho_j) W: Shepard weights for the porosity there
+    eps_vol = float(0.0)
+    wall_w = float(0.0)  # sum W over the wall particles
+    q = grid_query(g, xs)
+    while True:
+        q = grid_query_next(g, q)
+        j = q.index
+        if j < 0:
+            break
+        d = x_all[j] - xs
+        r2 = wp.dot(d, d)
+        w = bspline_w(wp.sqrt(r2), prm.h)
+        if j < prm.n_fluid:
+            if active[j] != 0:
+                if r2 < r_free2:
+                    return False
+                rho_w += mass[j] * w
+                vj = mass[j] / wp.max(density[j], 1.0e-6) * w
+                vol += vj
+                eps_vol += vj * porosity[j]
+        else:
+            wall_w += w
+    eps_s = float(1.0)
+    if prm.eps_from_soil != 0:
+        eps_s = eps_site_s
+    elif vol > 1.0e-3:
+        eps_s = eps_vol / vol
+    rho_s = (rho_w + prm.wall_mass * eps_s * wall_w + prm.m_ref * bspline_w(0.0, prm.h)) * prm.density_scale
+    return rho_s <= prm.fill_max * eps_s * prm.rho_f
+
+
+@wp.func
+def place(j: int, xs: wp.vec3, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+          pressure: wp.array(dtype=float), active: wp.array(dtype=wp.int32), supply_count: wp.array(dtype=wp.int32)):
+    """Particle j put at rest on the site ``xs`` with P = 0, one more pass counted."""
+    x[j] = xs
+    v[j] = wp.vec3(0.0, 0.0, 0.0)
+    pressure[j] = 0.0
+    active[j] = 1
+    supply_count[j] = supply_count[j] + 1
+
+
 @wp.kernel
 def supply_fill(
     g: Grid,
@@ -154,44 +204,9 @@ def supply_fill(
     xs = sites[s]
     if not site_due(prm, step[0], xs, colour[s]):
         return
-    r_free2 = prm.r_free * prm.r_free
-    rho_w = float(0.0)  # sum m_j W over the water
-    vol = float(0.0)  # sum (m_j / rho_j) W: Shepard weights for the porosity there
-    eps_vol = float(0.0)
-    wall_w = float(0.0)  # sum W over the wall particles
-    q = grid_query(g, xs)
-    while True:
-        q = grid_query_next(g, q)
-        j = q.index
-        if j < 0:
-            break
-        d = x_all[j] - xs
-        r2 = wp.dot(d, d)
-        w = bspline_w(wp.sqrt(r2), prm.h)
-        if j < prm.n_fluid:
-            if active[j] != 0:
-                if r2 < r_free2:
-                    return
-                rho_w += mass[j] * w
-                vj = mass[j] / wp.max(density[j], 1.0e-6) * w
-                vol += vj
-                eps_vol += vj * porosity[j]
-        else:
-            wall_w += w
-    eps_s = float(1.0)
-    if prm.eps_from_soil != 0:
-        eps_s = eps_site[s]
-    elif vol > 1.0e-3:
-        eps_s = eps_vol / vol
-    rho_s = (rho_w + prm.wall_mass * eps_s * wall_w + prm.m_ref * bspline_w(0.0, prm.h)) * prm.density_scale
-    if rho_s > prm.fill_max * eps_s * prm.rho_f:
+    if not site_has_room(g, prm, xs, eps_site[s], x_all, active, mass, density, porosity):
         return
     k = wp.atomic_add(counters, 1, 1)
     if k >= counters[0]:
         return
-    j = pool[k]
-    x[j] = xs
-    v[j] = wp.vec3(0.0, 0.0, 0.0)
-    pressure[j] = 0.0
-    active[j] = 1
-    supply_count[j] = supply_count[j] + 1
+    place(pool[k], xs, x, v, pressure, active, supply_count)

@@ -50,6 +50,9 @@ class CoupledDomain:
         w.step(dt)
         s.substeps(dt, substeps)
 
+    def supply_step(self):
+        self.water.supply_step()
+
     def sync(self):
         self.soil.slabs.gather()
         self.water.slabs.gather()
@@ -57,8 +60,9 @@ class CoupledDomain:
         reduce_flags(self.comm, self.sim.status, (self.soil.dem.overflow, ws.nl_overflow, ws.ppe.overflow))
 
     def stats(self) -> dict:
-        return {"ranks": self.size, "soil": self.soil.slabs.stats(), "water": self.water.slabs.stats(),
-                "ppe": self.water.ppe_key()}
+        out = {"ranks": self.size, "soil": self.soil.slabs.stats(), "water": self.water.slabs.stats(),
+               "ppe": self.water.ppe_key()}
+        return out if self.water.supply is None else {**out, **self.water.supply.stats()}
 
     def after_load(self):
         self.soil.after_load()

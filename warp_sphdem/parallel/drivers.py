@@ -16,16 +16,15 @@ def driver_for(sim):
     from warp_sphdem.solvers.dem import DemSolver
 
     soil = sim.solvers.get("soil")
-    if sim.water is None and isinstance(soil, DemSolver) and sim.supply is None:
+    if sim.water is None and isinstance(soil, DemSolver):
         from warp_sphdem.parallel.dem_domain import DemDomain
 
         return DemDomain(sim)
-    if (isinstance(soil, DemSolver) and sim.water is not None and "coupling" in sim.solvers
-            and sim.supply is None):
+    if isinstance(soil, DemSolver) and sim.water is not None and "coupling" in sim.solvers:
         from warp_sphdem.parallel.coupled_domain import CoupledDomain
 
         return CoupledDomain(sim)
-    if soil is None and sim.water is not None and "coupling" not in sim.solvers and sim.supply is None:
+    if soil is None and sim.water is not None and "coupling" not in sim.solvers:
         from warp_sphdem.parallel.water_domain import WaterDomain
 
         return WaterDomain(sim)
@@ -36,4 +35,4 @@ def driver_for(sim):
     from warp_sphdem.parallel.comm import communicator
 
     raise SceneError(f"{sim.scene.scene.name}: running on {communicator().Get_size()} MPI ranks needs a scene of "
-                     f"soil, water or both coupled, without a groundwater supply; run this scene on one rank")
+                     f"soil, water or both coupled; run this scene on one rank")

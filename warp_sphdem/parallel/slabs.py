@@ -157,6 +157,16 @@ class Slabs:
         self.rows.set("x", left, FAR)
         self.present = present
 
+    def release(self, ids):
+        """This rank no longer owns ``ids`` (they went to another rank outside the exchange)."""
+        self.owned[ids] = False
+
+    def adopt(self, ids, rows: dict):
+        """Particles that came from another rank outside the exchange, with their rows: owned here."""
+        self.rows.put(ids, rows)
+        self.owned[ids] = True
+        self.present[ids] = True
+
     def refresh(self, fields, what: str = "ghost refresh"):
         """The ghosts' ``fields`` from their owners."""
         payload = [(idx, self.rows.get(idx, fields)) if len(idx) and s != self.rank else None

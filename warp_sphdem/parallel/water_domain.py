@@ -12,7 +12,8 @@ the halo exchange of the search direction, dot products summed over the ranks).
 The free-surface count and the pinned particle of a closed box are reduced before the PPE is assembled,
 and the pressures of the ghosts come from their owners before the corrector.
 
-At every guard check :meth:`WaterDomain.sync` gathers the whole phase onto every rank and reduces the guard
+A groundwater supply (``water.supply``) places the same particles on the same sites as on one rank
+(:mod:`.supply`). At every guard check :meth:`WaterDomain.sync` gathers the whole phase onto every rank and reduces the guard
 flags and the overflow counters, as the soil's driver does.
 """
 
@@ -43,6 +44,11 @@ class WaterDomain:
         self.own_halo = HALO_KERNEL_RADII * float(self.water.radius)
         self.slabs = Slabs(self.comm, rows, longest_axis(sim.scene), halo or self.own_halo, rows.names())
         self.cg = RankCG(self.comm, self.water, self.slabs)
+        self.supply = None
+        if sim.supply is not None:
+            from warp_sphdem.parallel.supply import RankSupply
+
+            self.supply = RankSupply(self.comm, sim.supply, self.slabs, self.water)
         self.slabs.from_rank0()
         self._mass_from_rank0()
         if announce and self.comm.Get_rank() == 0:
@@ -90,13 +96,18 @@ class WaterDomain:
         w.fs_count.assign(out_fs)
         w.pin.assign(out_pin)
 
+    def supply_step(self):
+        """The groundwater supply of this step across the ranks (:mod:`.supply`)."""
+        self.supply.step()
+
     def sync(self):
         """The whole phase onto every rank; the guard flags and the overflow counters reduced."""
         self.slabs.gather()
         reduce_flags(self.comm, self.sim.status, (self.water.nl_overflow, self.water.ppe.overflow))
 
     def stats(self) -> dict:
-        return {"ranks": self.size, **self.slabs.stats(), "ppe": self.ppe_key()}
+        out = {"ranks": self.size, **self.slabs.stats(), "ppe": self.ppe_key()}
+        return out if self.supply is None else {**out, **self.supply.stats()}
 
     def after_load(self):
         self.slabs.reset()
