@@ -1,64 +1,75 @@
-"""The rows a particle carries between ranks (``warp_sphdem.parallel.rows``): the device path (Warp indexed
-gathers and scatters staged through host buffers, taken on a GPU) reads and writes exactly what the host
-path (numpy views, taken on the CPU) does, for every kind of row: slot fields, the wall springs (strided)
-and the Verlet-list entries with their history (at each rank's list position)."""
+"""The rows a particle carries between ranks (``warp_sphdem.parallel.rows``), on each device of ``DEVICES``:
+the device path (Warp indexed gathers and scatters staged through host buffers, pinned on a GPU; the path a
+GPU always takes) reads and writes exactly the rows that numpy indexing of host copies of the arrays
+gives, for every kind of row: slot fields, the wall springs (strided) and the Verlet-list entries with
+their history (at the rank's list positions). On the CPU the host path (numpy views) is checked against
+the same reference."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import DEVICES
 
 from warp_sphdem import Simulation, load_scene
 from warp_sphdem.parallel.rows import PhaseRows
 
 
-@pytest.fixture(scope="module")
-def sim():
-    s = Simulation(load_scene("repose-cylinder-wet", resolution="ci").scene, "cpu", log=lambda m: None)
+@pytest.fixture(scope="module", params=DEVICES)
+def sim(request):
+    s = Simulation(load_scene("repose-cylinder-wet", resolution="ci").scene, request.param, log=lambda m: None)
+    s.use_graph = False
     s.advance(300)  # contacts, bridges and wall springs with history
     return s
 
 
-def _snapshot(rows: PhaseRows) -> dict:
-    return {n: rows.get(np.arange(rows.n), [n])[n] for n in rows.names()}
+def _paths(sim):
+    dem = sim.solvers["soil"]
+    paths = [PhaseRows(sim.soil, dem, on_device=True)]
+    if sim.device.is_cpu:
+        paths.append(PhaseRows(sim.soil, dem))
+    return paths
 
 
-def test_device_path_reads_what_the_host_path_reads(sim):
+def test_rows_read_what_numpy_indexing_reads(sim):
     dem = sim.solvers["soil"]
     assert dem.params.cohesion
-    host, dev = PhaseRows(sim.soil, dem), PhaseRows(sim.soil, dem, on_device=True)
-    assert not host.on_device and dev.on_device
-    ids = np.random.default_rng(1).permutation(host.n)[: host.n // 2]
-    a, b = host.get(ids), dev.get(ids)
-    assert sorted(a) == sorted(b) == sorted(host.names())
-    assert {"entry", "xi_h", "bvol", "bforce", "wall_xi"} <= set(a)
-    assert np.count_nonzero(a["count"]) > 0 and np.count_nonzero(a["xi_h"]) > 0 and np.count_nonzero(a["bvol"]) > 0
-    for n in a:
-        assert a[n].shape == b[n].shape and a[n].dtype == b[n].dtype, n
-        assert np.array_equal(a[n], b[n]), n
-    assert np.array_equal(host.column("x", ids), dev.column("x", ids))
-    assert np.array_equal(host.column("x", ids, 2), dev.column("x", ids, 2))
-    assert dev.column("x", ids[:0]).shape == (0, 3) and dev.column("x", ids[:0], 0).shape == (0,)
+    ids = np.random.default_rng(1).permutation(sim.soil.count)[: sim.soil.count // 2]
+    for rows in _paths(sim):
+        want = rows._host_get(ids, rows.names())  # host copies of the whole arrays, indexed by numpy
+        assert {"entry", "xi_h", "bvol", "bforce", "wall_xi"} <= set(want)
+        assert all(np.count_nonzero(want[n]) > 0 for n in ("count", "xi_h", "bvol", "wall_xi"))
+        got = rows.get(ids)
+        assert sorted(got) == sorted(want)
+        for n in want:
+            assert got[n].shape == want[n].shape and got[n].dtype == want[n].dtype, n
+            assert np.array_equal(got[n], want[n]), n
+        x = sim.soil.x.numpy()[ids]
+        assert np.array_equal(rows.column("x", ids), x) and np.array_equal(rows.column("x", ids, 2), x[:, 2])
+        assert rows.column("x", ids[:0]).shape == (0, 3) and rows.column("x", ids[:0], 0).shape == (0,)
 
 
-def test_device_path_writes_what_the_host_path_writes(sim):
-    dem = sim.solvers["soil"]
-    host, dev = PhaseRows(sim.soil, dem), PhaseRows(sim.soil, dem, on_device=True)
-    before = _snapshot(host)
-    ids = np.arange(0, host.n, 3)
-    src = host.get(ids[::-1])  # the rows of other particles, written over these
-    for rows in (host, dev):
+def test_rows_write_where_numpy_indexing_reads(sim):
+    n = sim.soil.count
+    everyone = np.arange(n)
+    for rows in _paths(sim):
+        before = rows._host_get(everyone, rows.names())
+        ids = np.arange(0, n, 3)
+        src = rows.get(ids[::-1])  # the rows of other particles, written over these
         rows.put(ids, src)
         rows.set("x_build", ids[:5], 1.0e15)
         rows.set("active", ids[5:9], 0)
-        if rows is host:
-            want = _snapshot(host)
-            for n, v in before.items():  # back to the start for the device path
-                host.put(np.arange(host.n), {n: v})
-            assert all(np.array_equal(_snapshot(host)[n], before[n]) for n in before)
-    got = _snapshot(host)
-    for n in want:
-        assert np.array_equal(got[n], want[n]), n
-    assert not np.array_equal(want["x"], before["x"])
-    for n, v in before.items():
-        host.put(np.arange(host.n), {n: v})
+        after = rows._host_get(ids, rows.names())
+        for k in src:
+            want = src[k].copy()
+            if k == "x_build":
+                want[:5] = 1.0e15
+            if k == "active":
+                want[5:9] = 0
+            assert np.array_equal(after[k], want), k
+        others = np.setdiff1d(everyone, ids)
+        rest = rows._host_get(others, rows.names())
+        for k in before:  # nothing else changed (list rows: the others' positions are untouched)
+            assert np.array_equal(rest[k], before[k][others]), k
+        rows.put(everyone, before)
+        assert all(np.array_equal(rows._host_get(everyone, [k])[k], before[k]) for k in before)
