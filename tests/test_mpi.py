@@ -61,7 +61,8 @@ TOL = 0.05 * DIAMETER
 
 
 def _env(extra=None):
-    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    path = os.pathsep.join([str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p])
+    env = dict(os.environ, PYTHONPATH=path, PYTHONUNBUFFERED="1")
     env.update(extra or {})
     return env
 
