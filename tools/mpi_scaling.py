@@ -9,6 +9,7 @@ on a several-GPU host. Speed-up = t(1) / t(N); efficiency = speed-up / N (strong
     python tools/mpi_scaling.py --ranks 1,2,4                    # both, ground-collapse-dry at ci
     python tools/mpi_scaling.py --mode strong --scene ground-collapse --end-time 0.1
     python tools/mpi_scaling.py --mode weak --resolution coarse --end-time 0.02 --json scaling.json
+    python tools/mpi_scaling.py --ranks 1,2 --resolution coarse --end-time 0.02 --repeat 3 --json docs/mpi_scaling_cpu.json
 """
 
 from __future__ import annotations
@@ -60,6 +61,14 @@ def run_once(n: int, args, overrides: list, work: Path) -> dict:
             "wall_s": s["wall_time"], "s_per_step": s["wall_time"] / max(1, s["steps"])}
 
 
+def median_run(n: int, args, overrides: list, work: Path) -> dict:
+    """The run of median time per step among ``--repeat`` runs (a shared machine's timings scatter)."""
+    runs = sorted((run_once(n, args, overrides, work) for _ in range(args.repeat)), key=lambda r: r["s_per_step"])
+    row = runs[len(runs) // 2]
+    row["repeats_s_per_step"] = [r["s_per_step"] for r in runs]
+    return row
+
+
 def provenance(args) -> dict:
     """What the numbers were measured with: the command, commit, Warp, MPI, cores and date."""
     import datetime
@@ -103,6 +112,7 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default=None, help="one device for every rank (default: each rank its own)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override (repeatable)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="limit of one run, s")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per rank count; the median is reported")
     ap.add_argument("--json", default=None, help="also write the results here")
     args = ap.parse_args(argv)
     ranks = [int(x) for x in args.ranks.split(",") if x.strip()]
@@ -113,7 +123,7 @@ def main(argv=None) -> int:
             if mode == "weak" and (args.scene != "ground-collapse-dry" or args.resolution not in WEAK_BOX):
                 sys.exit(f"mpi_scaling: weak scaling stretches ground-collapse-dry at {' or '.join(WEAK_BOX)}; "
                          f"leave --scene out")
-            rows = [run_once(n, args, weak_overrides(n, args.resolution) if mode == "weak" else [], work)
+            rows = [median_run(n, args, weak_overrides(n, args.resolution) if mode == "weak" else [], work)
                     for n in ranks]
             print(table(mode, rows), flush=True)
             results[mode] = rows
