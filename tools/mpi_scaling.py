@@ -58,7 +58,15 @@ def run_once(n: int, args, overrides: list, work: Path) -> dict:
     s = json.loads((out / "summary.json").read_text())
     shutil.rmtree(out, ignore_errors=True)
     return {"ranks": n, "particles": sum(s["particles"].values()), "steps": s["steps"], "device": s["device"],
-            "wall_s": s["wall_time"], "s_per_step": s["wall_time"] / max(1, s["steps"])}
+            "wall_s": s["wall_time"], "s_per_step": s["wall_time"] / max(1, s["steps"]),
+            "held_per_owned": held_per_owned(s["solver_stats"].get("parallel"))}
+
+
+def held_per_owned(par) -> float:
+    """Slots a rank holds over those it owns (1: no ghosts; the soil's in a coupled scene)."""
+    if not par:
+        return 1.0
+    return float((par.get("soil") or par).get("held_per_owned") or 1.0)
 
 
 def median_run(n: int, args, overrides: list, work: Path) -> dict:
@@ -88,7 +96,8 @@ def provenance(args) -> dict:
 def table(mode: str, rows: list) -> str:
     base = rows[0]["s_per_step"] * rows[0]["ranks"] if mode == "strong" else rows[0]["s_per_step"]
     lines = [f"{mode} scaling ({rows[0]['device']} ranks)",
-             f"{'ranks':>5} {'particles':>9} {'steps':>6} {'ms/step':>9} {'speed-up':>8} {'efficiency':>10}"]
+             f"{'ranks':>5} {'particles':>9} {'steps':>6} {'ms/step':>9} {'speed-up':>8} {'efficiency':>10} "
+             f"{'held/owned':>10}"]
     for r in rows:
         if mode == "strong":
             r["speedup"] = base / r["s_per_step"]
@@ -97,7 +106,7 @@ def table(mode: str, rows: list) -> str:
             r["speedup"] = r["ranks"] * base / r["s_per_step"]  # particle-steps per s relative to one rank
             r["efficiency"] = base / r["s_per_step"]
         lines.append(f"{r['ranks']:>5} {r['particles']:>9} {r['steps']:>6} {1e3 * r['s_per_step']:>9.3f} "
-                     f"{r['speedup']:>8.2f} {r['efficiency']:>10.2f}")
+                     f"{r['speedup']:>8.2f} {r['efficiency']:>10.2f} {r['held_per_owned']:>10.2f}")
     return "\n".join(lines)
 
 

@@ -36,6 +36,7 @@ class Slabs:
         self.present = np.ones(self.n, bool)
         self.sends = [np.zeros(0, np.int64)] * self.size
         self.migrated = 0
+        self.held = (0, 0)  # slots present and owned at the last exchange
         self.decomposed = False  # False: every rank holds the whole phase (set-up, after a gather or a load)
 
     def from_rank0(self):
@@ -128,6 +129,7 @@ class Slabs:
             present[gho] = True
         self._mask(present)
         self.sends = self._ghost_sends()
+        self.held = (int(present.sum()), int(self.owned.sum()))
 
     def _take_migrants(self, ids, rows: dict):
         """The rows of particles that now belong to this rank. One that was listed here as a ghost at the
@@ -194,5 +196,8 @@ class Slabs:
     def stats(self) -> dict:
         with exchange("statistics"):
             migrated = self.comm.allreduce(int(self.migrated))
+            held = self.comm.allreduce(np.asarray(self.held, np.int64))
+        # held / owned: 1 without ghosts; the work a rank does beyond its share
         return {"axis": "xyz"[self.axis], "halo_m": self.halo, "migrations": migrated,
+                "held_per_owned": float(held[0] / held[1]) if held[1] else None,
                 "slab_edges_m": [float(e) for e in self.edges]}
