@@ -133,11 +133,19 @@ def test_start_line_names_the_transport(tmp_path):
                                                                     "summary.json"]
 
 
-def test_bounce_migrates_the_grain(tmp_path):
-    """One grain falling through the boundary of two slabs (split along z) and back: the same bounce."""
-    run_scene(1, tmp_path / "n1", "bounce", "--resolution", "ci", "--end-time", "0.08")
-    run_scene(2, tmp_path / "n2", "bounce", "--resolution", "ci", "--end-time", "0.08")
-    assert_same_run(tmp_path / "n1", tmp_path / "n2", tol=1e-6)
+@pytest.mark.parametrize("n", [2, 4])
+def test_bounce_migrates_the_grain(tmp_path_factory, n):
+    """One grain falling through the slab boundaries (split along z) and back: the same bounce."""
+    import json
+
+    base = tmp_path_factory.getbasetemp() / "bounce"
+    scene = ["bounce", "--resolution", "ci", "--end-time", "0.08"]
+    if not (base / "n1" / "summary.json").exists():
+        run_scene(1, base / "n1", *scene)
+    run_scene(n, base / f"n{n}", *scene)
+    assert_same_run(base / "n1", base / f"n{n}", tol=1e-6)
+    par = json.loads((base / f"n{n}" / "summary.json").read_text())["solver_stats"]["parallel"]
+    assert par["ranks"] == n and par["axis"] == "z" and par["migrations"] > 0
 
 
 def test_wet_soil_carries_its_bridges(tmp_path):
