@@ -6,8 +6,8 @@ doubled when a particle migrates or retires), the total mass (exact: the masses 
 model, every rank builds the same ones, and a rank never creates or drops a particle), and the positions
 within a stated tolerance.
 
-Tolerance. On several ranks a rank rebuilds its Verlet list when a particle arrives or a ghost appears,
-at other steps than the one rank does; a rebuild lists a particle's partners in a new order, and the
+Tolerance. On several ranks a rank rebuilds its Verlet list when a ghost appears or a particle new to it
+arrives, at other steps than the one rank does; a rebuild lists a particle's partners in a new order, and the
 float32 sum of its contact forces then rounds differently (about 1e-7 relative). Nothing else differs:
 each rank integrates its own particles with the same kernels, and the ghosts it reads are the owners'
 values. Dense granular flow is chaotic, so that rounding grows: in ground-collapse-dry at ci with the
