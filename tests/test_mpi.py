@@ -133,6 +133,13 @@ def test_start_line_names_the_transport(tmp_path):
                                                                     "summary.json"]
 
 
+def test_end_of_run_reports_the_split(tmp_path):
+    r = mpirun(2, ["-m", "warp_sphdem", "run", "bounce", "--resolution", "ci", "--end-time", "0.02",
+                   "--out", tmp_path / "run"], timeout=180)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.count("ranks: 2 slabs along z; held/owned ") == 1, r.stdout[-2000:]
+
+
 @pytest.mark.parametrize("n", [2, 4])
 def test_bounce_migrates_the_grain(tmp_path_factory, n):
     """One grain falling through the slab boundaries (split along z) and back: the same bounce."""

@@ -118,6 +118,15 @@ def key_results(metric_names, res: dict) -> list:
     return lines
 
 
+def ranks_line(par: dict) -> str:
+    """The split across MPI ranks (``solver_stats.parallel``): per phase the slots a rank holds over those
+    it owns (the ghosts' share of the work) and the migrations."""
+    phases = {k: par[k] for k in ("soil", "water") if isinstance(par.get(k), dict)} or {"": par}
+    parts = [f"{name + ' ' if name else ''}held/owned {_fmt(p.get('held_per_owned'))}, "
+             f"{p.get('migrations', 0)} migrations" for name, p in phases.items()]
+    return f"{par['ranks']} slabs along {next(iter(phases.values())).get('axis', '?')}; " + "; ".join(parts)
+
+
 def report_end(out: Path, summary: dict, exit_code: int, wall: float, metric_names, quiet: bool):
     """The end of a run on the terminal: a stop and where its last good state is (exit code 3), or the
     warnings, the key results and the commands that show them. ``wall`` is this run's own wall time (a
@@ -131,6 +140,9 @@ def report_end(out: Path, summary: dict, exit_code: int, wall: float, metric_nam
         return
     print(f"done: {summary['steps']} steps, t = {summary['sim_time']:.4g} s in {wall:.2f} s wall; outputs in {out}",
           flush=True)
+    par = (summary.get("solver_stats") or {}).get("parallel")
+    if par:
+        print(f"ranks: {ranks_line(par)}", flush=True)
     lines = key_results(metric_names, summary["metrics"])
     if lines:
         print("results:\n" + "\n".join(f"  {line}" for line in lines), flush=True)
