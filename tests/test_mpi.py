@@ -101,6 +101,15 @@ def assert_same_run(a: Path, b: Path, *, tol: float = TOL, phase: str = "soil"):
         assert err <= tol, f"step {step}: positions differ by {err:.3g} m > {tol:.3g} m"
 
 
+def against_one_rank(tmp_path_factory, name: str, n: int, *scene) -> Path:
+    """A folder holding the scene run on one rank (``n1``, run once for every ``n``) and on ``n`` ranks."""
+    base = tmp_path_factory.getbasetemp() / name
+    if not (base / "n1" / "summary.json").exists():
+        run_scene(1, base / "n1", *scene)
+    run_scene(n, base / f"n{n}", *scene)
+    return base
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("mpi")
@@ -145,11 +154,7 @@ def test_bounce_migrates_the_grain(tmp_path_factory, n):
     """One grain falling through the slab boundaries (split along z) and back: the same bounce."""
     import json
 
-    base = tmp_path_factory.getbasetemp() / "bounce"
-    scene = ["bounce", "--resolution", "ci", "--end-time", "0.08"]
-    if not (base / "n1" / "summary.json").exists():
-        run_scene(1, base / "n1", *scene)
-    run_scene(n, base / f"n{n}", *scene)
+    base = against_one_rank(tmp_path_factory, "bounce", n, "bounce", "--resolution", "ci", "--end-time", "0.08")
     assert_same_run(base / "n1", base / f"n{n}", tol=1e-6)
     par = json.loads((base / f"n{n}" / "summary.json").read_text())["solver_stats"]["parallel"]
     assert par["ranks"] == n and par["axis"] == "z" and par["migrations"] > 0
@@ -167,11 +172,7 @@ def test_wet_soil_carries_its_bridges(tmp_path):
 def test_dam_break_solves_the_pressure_across_ranks(tmp_path_factory, n):
     import json
 
-    base = tmp_path_factory.getbasetemp() / "dam-break"
-    scene = ["dam-break", "--resolution", "ci", "--end-time", "0.05"]
-    if not (base / "n1" / "summary.json").exists():
-        run_scene(1, base / "n1", *scene)
-    run_scene(n, base / f"n{n}", *scene)
+    base = against_one_rank(tmp_path_factory, "dam-break", n, "dam-break", "--resolution", "ci", "--end-time", "0.05")
     assert_same_run(base / "n1", base / f"n{n}", tol=1e-5, phase="water")
     s1, sn = (json.loads((base / f"n{k}" / "summary.json").read_text()) for k in (1, n))
     w1, wn = s1["solver_stats"]["water"], sn["solver_stats"]["water"]
@@ -209,11 +210,7 @@ def test_ground_collapse_couples_across_ranks(tmp_path_factory, n):
     0.1 s: 1.0e-5 m soil, 7e-7 m water; allowed 1e-4 m, 1 % of a grain, and 1e-5 m)."""
     import json
 
-    base = tmp_path_factory.getbasetemp() / "ground-collapse"
-    scene = ["ground-collapse", "--resolution", "ci"]
-    if not (base / "n1" / "summary.json").exists():
-        run_scene(1, base / "n1", *scene)
-    run_scene(n, base / f"n{n}", *scene)
+    base = against_one_rank(tmp_path_factory, "ground-collapse", n, "ground-collapse", "--resolution", "ci")
     assert_same_run(base / "n1", base / f"n{n}", tol=1e-4, phase="soil")
     assert_same_run(base / "n1", base / f"n{n}", tol=1e-5, phase="water")
     m1, mn = (json.loads((base / f"n{k}" / "summary.json").read_text())["metrics"] for k in (1, n))
@@ -235,11 +232,8 @@ def test_groundwater_supply_places_the_same_particles_across_ranks(tmp_path_fact
     within the coupled tolerances (measured to 0.12 s: 4.8e-5 m soil, 7.5e-7 m water on 2 and 4 ranks)."""
     import json
 
-    base = tmp_path_factory.getbasetemp() / "supply"
-    scene = ["ground-collapse", "--resolution", "ci", "--end-time", "0.12", *BOX_SUPPLY]
-    if not (base / "n1" / "summary.json").exists():
-        run_scene(1, base / "n1", *scene)
-    run_scene(n, base / f"n{n}", *scene)
+    base = against_one_rank(tmp_path_factory, "supply", n, "ground-collapse", "--resolution", "ci", "--end-time", "0.12",
+                            *BOX_SUPPLY)
     assert_same_run(base / "n1", base / f"n{n}", tol=1e-4, phase="soil")
     assert_same_run(base / "n1", base / f"n{n}", tol=1e-5, phase="water")
     f1, fn = frames(base / "n1" / "frames.h5", "water"), frames(base / f"n{n}" / "frames.h5", "water")

@@ -24,6 +24,7 @@ import warp as wp
 from warp_sphdem.kernels.parallel import ppe as kp
 from warp_sphdem.kernels.solvers import pcg as pcgk
 from warp_sphdem.parallel.comm import exchange
+from warp_sphdem.parallel.rows import Staging, device_index
 from warp_sphdem.solvers.multigrid import AggregationMultigrid
 
 __all__ = ["RankCG"]
@@ -42,6 +43,7 @@ class RankCG:
         self.sums = wp.zeros(3, dtype=wp.float64, device=dev)
         self.iterations = 0
         self._plan_for = None
+        self.stage = Staging(dev, pinned=not dev.is_cpu)
         self.mg = None
         if water.preconditioner == "multigrid":
             self.mg = AggregationMultigrid(water.grid, m, dev, cycle="hybrid")
@@ -57,7 +59,7 @@ class RankCG:
     # ---- this step's rows ----------------------------------------------------------------------------
     def _rows_of(self, slots: np.ndarray) -> wp.array:
         """The rank-space rows of particles ``slots`` (device gather through ``rank_of``)."""
-        idx = wp.array(np.asarray(slots, np.int32), dtype=wp.int32, device=self.device)
+        idx = device_index(slots, self.device)
         return self.water.rank_of[idx].contiguous() if len(slots) else idx
 
     def _plan(self):
@@ -78,12 +80,13 @@ class RankCG:
 
     def _halo(self, v: wp.array):
         """The owners' values of ``v`` at this rank's ghost rows."""
-        payload = [v[rows].numpy() if rows is not None and rows.shape[0] else None for rows in self._send]
+        payload = [self.stage.download(("send", r), v[rows]) if rows is not None and rows.shape[0] else None
+                   for r, rows in enumerate(self._send)]
         with exchange("CG halo exchange"):
             got = self.comm.alltoall(payload)
-        for rows, vals in zip(self._recv, got):
+        for r, (rows, vals) in enumerate(zip(self._recv, got)):
             if vals is not None and rows is not None and rows.shape[0]:
-                v[rows].assign(vals)
+                self.stage.upload(("recv", r), v[rows], vals)
 
     def _sum(self, k: int) -> np.ndarray:
         """The first ``k`` device sums, summed over the ranks."""

@@ -22,12 +22,56 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-__all__ = ["PhaseRows", "GHOST_FIELDS", "SUBSTEP_FIELDS"]
+__all__ = ["PhaseRows", "Staging", "device_index", "GHOST_FIELDS", "SUBSTEP_FIELDS"]
 
 # what a neighbour's contact kernel reads of a ghost (positions, velocities, spin, flags, bridge counts)
 GHOST_FIELDS = ("x", "v", "omega", "active", "retired_step", "saturation", "nbridge0", "nbridge1")
 # what changes between two DEM sub-steps (the flags change only at the guard, after the last)
 SUBSTEP_FIELDS = ("x", "v", "omega", "nbridge0", "nbridge1")
+
+
+def device_index(ids: np.ndarray, device) -> wp.array:
+    """The particle indices ``ids`` as an int32 array on ``device`` (for Warp indexed views)."""
+    return wp.array(np.asarray(ids, np.int32), dtype=wp.int32, device=device)
+
+
+class Staging:
+    """Copies between Warp indexed views on ``device`` and host numpy arrays, through a host buffer (pinned
+    where ``pinned``) and a contiguous device buffer per key, both grown by doubling and reused, so an
+    exchange allocates nothing once the buffers have reached its size."""
+
+    def __init__(self, device, pinned: bool):
+        self.device, self.pinned = device, pinned
+        self._host, self._dev = {}, {}
+
+    def _buffers(self, key, like, size: int):
+        host, dev = self._host.get(key), self._dev.get(key)
+        if host is None or host.shape[0] < size:
+            cap = max(size, 2 * (host.shape[0] if host is not None else 0), 64)
+            host = wp.empty(cap, dtype=like.dtype, device="cpu", pinned=self.pinned)
+            dev = wp.empty(cap, dtype=like.dtype, device=self.device)
+            self._host[key], self._dev[key] = host, dev
+        return host, dev
+
+    def download(self, key, view) -> np.ndarray:
+        """A host copy of ``view`` (shape ``view.shape`` plus the dtype's own)."""
+        if view.size == 0:  # (wp.copy's count=0 would copy the whole buffer)
+            return np.zeros(view.shape + _tail(view), _np_dtype(view))
+        host, dev = self._buffers(key, view, view.size)
+        wp.copy(dev[: view.size].reshape(view.shape), view)
+        wp.copy(host, dev, count=view.size)
+        h = host.numpy()
+        return h[: view.size].reshape(view.shape + h.shape[1:]).copy()
+
+    def upload(self, key, view, values: np.ndarray):
+        """``view`` set to the host array ``values``."""
+        if view.size == 0:
+            return
+        host, dev = self._buffers(key, view, view.size)
+        h = host.numpy()
+        h[: view.size] = values.reshape((view.size,) + h.shape[1:])
+        wp.copy(dev, host, count=view.size)
+        wp.copy(view, dev[: view.size].reshape(view.shape))
 
 
 class PhaseRows:
@@ -49,8 +93,7 @@ class PhaseRows:
                 self.listed.update({"bvol": (dem.bvol[0], dem.capacity), "bforce": (dem.bforce[0], dem.capacity)})
         self.device = p.x.device
         self.on_device = not self.device.is_cpu or bool(on_device)  # a device array has no host view
-        self.pinned = not self.device.is_cpu
-        self._stage = {}
+        self.stage = Staging(self.device, pinned=not self.device.is_cpu)
 
     def names(self):
         return list(self.slot) + list(self.slot_strided) + list(self.listed)
@@ -69,32 +112,8 @@ class PhaseRows:
         a, k = self.slot_strided[name] if name in self.slot_strided else self.listed[name]
         return a.reshape((k, self.dem.stride) + a.shape[1:])[:, idx if name in self.slot_strided else t]
 
-    def _buffer(self, name: str, like, size: int):
-        """A host buffer of ``size`` elements of ``like``'s dtype for ``name``, grown by doubling."""
-        buf = self._stage.get(name)
-        if buf is None or buf.shape[0] < size:
-            cap = max(size, 2 * (buf.shape[0] if buf is not None else 0), 64)
-            buf = wp.empty(cap, dtype=like.dtype, device="cpu", pinned=self.pinned)
-            self._stage[name] = buf
-        return buf
-
-    def _download(self, name: str, view) -> np.ndarray:
-        c = view.contiguous()
-        buf = self._buffer(name, c, c.size)
-        wp.copy(buf, c.flatten(), count=c.size)
-        h = buf.numpy()
-        return h[: c.size].reshape(c.shape + h.shape[1:]).copy()
-
-    def _upload(self, name: str, view, host: np.ndarray):
-        buf = self._buffer(name, view, view.size)
-        h = buf.numpy()
-        h[: view.size] = host.reshape((view.size,) + h.shape[1:])
-        tmp = wp.empty(view.shape, dtype=view.dtype, device=self.device)
-        wp.copy(tmp.flatten(), buf, count=view.size)
-        wp.copy(view, tmp)
-
     def _indices(self, ids: np.ndarray):
-        idx = wp.array(np.asarray(ids, np.int32), dtype=wp.int32, device=self.device)
+        idx = device_index(ids, self.device)
         t = self.dem.rank[idx].contiguous() if self.dem is not None and self.listed else None
         return idx, t
 
@@ -108,7 +127,7 @@ class PhaseRows:
             idx, t = self._indices(ids)
             out = {}
             for n in names:
-                h = self._download(n, self._view(n, idx, t))
+                h = self.stage.download(n, self._view(n, idx, t))
                 out[n] = h if n in self.slot else h.swapaxes(0, 1).copy()
             return out
         return self._host_get(ids, names)
@@ -136,7 +155,7 @@ class PhaseRows:
         if self.on_device:
             idx, t = self._indices(ids)
             for n, r in rows.items():
-                self._upload(n, self._view(n, idx, t), r if n in self.slot else np.ascontiguousarray(r.swapaxes(0, 1)))
+                self.stage.upload(n, self._view(n, idx, t), r if n in self.slot else np.ascontiguousarray(r.swapaxes(0, 1)))
             return
         t = None
         for n, r in rows.items():
@@ -156,8 +175,8 @@ class PhaseRows:
         if len(ids) == 0:
             return
         if self.on_device:
-            view = self.slot[name][wp.array(np.asarray(ids, np.int32), dtype=wp.int32, device=self.device)]
-            self._upload(name, view, np.full((view.size,) + _tail(view), value, dtype=_np_dtype(view)))
+            view = self.slot[name][device_index(ids, self.device)]
+            self.stage.upload(name, view, np.full((view.size,) + _tail(view), value, dtype=_np_dtype(view)))
             return
         self.slot[name].numpy()[ids] = value
 
@@ -172,7 +191,7 @@ class PhaseRows:
         if len(ids) == 0:
             h = np.zeros((0,) + _tail(a), _np_dtype(a))
         else:
-            h = self._download(name, a[wp.array(np.asarray(ids, np.int32), dtype=wp.int32, device=self.device)])
+            h = self.stage.download(name, a[device_index(ids, self.device)])
         return h if comp is None else h[:, comp]
 
 

@@ -45,7 +45,7 @@ class RankSupply:
         wp.launch(sk.supply_pool, dim=pw.count, inputs=[sup.prm, sup.step_dev, pw.active, sup.pool, sup.counters],
                   device=dev)
         k = int(sup.counters.numpy()[0])
-        listed = sup.pool.numpy()[:k]
+        listed = sup.pool[:k].numpy()  # only the listed part crosses to the host
         mine = np.sort(listed[self.slabs.owned[listed]]).astype(np.int64)
         with exchange("supply pool gather"):
             pools = self.comm.allgather(mine)
