@@ -254,3 +254,27 @@ def test_default_cycle_by_device_and_size(device):
     assert choose_cycle(1536, True) == "v" and choose_cycle(1536, True, hybrid_min_rows_cuda=1000) == "hybrid"
     cycle = _solver(_dam(ppe_preconditioner="multigrid"), device).ppe.mg.cycle
     assert cycle == choose_cycle(1536, device != "cpu") == ("hybrid" if device == "cpu" else "v")
+
+
+def test_pore_water_ppe_is_symmetric_and_the_multigrid_converges():
+    """Pore water carries fitted masses m_j = eps_j rho_f V, and eq. 14's c_ij carries m_j: the rows
+    scaled by m_i / m_0 make K symmetric (so CG applies), and the multigrid-preconditioned CG then
+    converges on the coupled PPE as on clear water (unscaled, it ran to ppe_max_iterations)."""
+    from warp_sphdem.scene.loading import load_scene
+
+    sc = load_scene("ground-collapse", resolution="ci", overrides=["water.ppe_preconditioner=multigrid"],
+                    gpu=False).scene
+    sim = Simulation(sc, "cpu", log=lambda m: None)
+    w = sim.solvers["water"]
+    m = w.p.mass.numpy()[: w.n]
+    assert m.max() / m.min() > 1.5  # the pore water's fitted masses: an unsymmetric eq. 14 unscaled
+    for _ in range(3):
+        sim.step()
+    st = w.stats()
+    assert w.preconditioner == "multigrid"
+    assert st["cg_unconverged_steps"] == 0 and st["cg_iterations_max"] < 60
+    K, b = w.dense_operator()
+    assert np.abs(K - K.T).max() <= 1e-6 * np.abs(K).max()
+    p_ref = np.linalg.solve(K, b)
+    p = w.p.fields["pressure"].numpy()[: w.n].astype(np.float64)
+    assert np.abs(p - p_ref).max() <= 3e-6 * np.abs(p_ref).max()

@@ -55,11 +55,18 @@ class Model:
         return self.phases.get("water")
 
 
+def water_particle_mass(density: float, radius) -> np.ndarray:
+    """Mass (kg, float32) of SPH water particles of radius r (m): density x (2 r)^3, the lattice cell
+    (porous regions' masses are fitted later by the coupling)."""
+    r = np.asarray(radius, dtype=np.float32).astype(np.float64)
+    return (density * (2.0 * r) ** 3).astype(np.float32)
+
+
 def _phase_model(phase: str, host: dict, density: float, device) -> PhaseModel:
     n = len(host["position"])
     m = max(n, 1)
     r = host["radius"].astype(np.float64)
-    mass = density * (4.0 / 3.0) * np.pi * r ** 3 if phase == "soil" else density * (2.0 * r) ** 3
+    mass = density * (4.0 / 3.0) * np.pi * r ** 3 if phase == "soil" else water_particle_mass(density, host["radius"])
     return PhaseModel(
         phase=phase, count=n, density=float(density),
         radius=wp.array(_pad(host["radius"], m), dtype=float, device=device),

@@ -40,6 +40,7 @@ from warp_sphdem.kernels.solvers.isph import corrector as corr
 from warp_sphdem.kernels.solvers.isph import ppe as ppek
 from warp_sphdem.kernels.solvers.isph import predictor as pred
 from warp_sphdem.kernels.solvers.isph.kernel import SphParams
+from warp_sphdem.model import water_particle_mass
 from warp_sphdem.neighbors import NeighborGrid
 from warp_sphdem.solvers.base import Solver, list_peak, warn_count
 from warp_sphdem.solvers.isph_ppe import PpeSystem
@@ -77,6 +78,9 @@ def sph_params(scene, n_fluid: int, gravity) -> SphParams:
     prm.rho_f = float(w.density)
     prm.density_scale = 1.0 / (d ** 3 * lattice_kernel_sum(h, d))
     prm.wall_mass = float(w.density) * d ** 3
+    # the regions' clear-water mass to the bit (so that its rows' scale m_i / mass_ref is exactly 1), and the
+    # same on every rank of a run, as the scaled system's symmetry across ranks requires
+    prm.mass_ref = float(water_particle_mass(float(w.density), 0.5 * d))
     prm.nu_w = float(w.kinematic_viscosity)
     prm.smagorinsky = float(w.smagorinsky)
     prm.delta = d

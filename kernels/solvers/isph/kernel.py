@@ -146,6 +146,7 @@ class SphParams:
     density_scale: float  # 1/(d^3 sum_lattice W): makes sum_j m_j W_ij = rho_f on the initial lattice
     wall_mass: float  # kg, rho_f d^3 per wall/dummy particle in clear water; eps_i rho_f d^3 as seen by a
     # particle i of porosity eps_i (:func:`wall_mass_seen`)
+    mass_ref: float  # kg, mass of a clear-water particle: the PPE's row i is scaled by m_i / mass_ref
     nu_w: float  # m^2/s, kinematic viscosity of water
     smagorinsky: float  # C_s
     delta: float  # m, Smagorinsky filter width (= d)

@@ -4,8 +4,13 @@ The discrete equation at a water particle i is eq. 14 applied to P,
 
     sum_j c_ij (P_i - P_j) = C_r/eps (rho_f/dt <div v*_i> + alpha (eps rho_f - <rho_i>)/dt^2),
 
-with c_ij <= 0 from :func:`laplacian_coefficient`. We solve K P = b with K = -L (symmetric positive
-definite once Dirichlet rows exist), so conjugate gradients applies:
+with c_ij <= 0 from :func:`laplacian_coefficient`. c_ij carries the neighbour's mass m_j, so -L is
+symmetric only where the masses are equal; pore water (mass eps rho_f V, fitted per particle by the
+coupling) makes it unsymmetric, which stalls CG once a strong preconditioner (the multigrid) has removed
+the symmetric part's ill-conditioning. Row i is therefore scaled by s_i = m_i / m_0 (m_0 the clear-water
+mass, ``SphParams.mass_ref``): K = -S L, b = S (rhs) with K_ij = m_i m_j (...) / m_0 symmetric, positive
+definite once Dirichlet rows exist, with the same solution, so conjugate gradients applies. Where the
+masses are equal s_i = 1 exactly and the system is eq. 14 as written. Further:
 
 - free-surface particles (number-density criterion, see ``predictor``) and retired ones are Dirichlet
   rows P = 0 (identity row, no column coupling: neighbours add |c_ij| to their diagonal only);
@@ -187,6 +192,7 @@ def ppe_assemble(
     vi = v_star[i]
     rho_i = density[i]
     eps = porosity[i]
+    s_i = mass[i] / prm.mass_ref  # the row scale that makes K symmetric (module docstring)
     m_wall = wall_mass_seen(prm.wall_mass, eps)
     kii = float(0.0)
     kff = float(0.0)
@@ -206,7 +212,7 @@ def ppe_assemble(
                 if dirichlet[j] == 0:
                     if n < capacity:
                         cols[n, row] = rank_of[j]
-                        vals[n, row] = cij
+                        vals[n, row] = cij * s_i
                         n += 1
                     else:
                         wp.atomic_max(overflow, 0, 1)
@@ -234,11 +240,12 @@ def ppe_assemble(
         # no water neighbour at all: nothing couples this particle (nor lists it); hold it at P = 0
         b = 0.0
         kii = 1.0
+        s_i = 1.0
         dirichlet[i] = 1
         pressure[i] = 0.0
-    rhs[o] = b
-    diag[o] = kii
-    inv_diag[o] = 1.0 / kii
+    rhs[o] = b * s_i
+    diag[o] = kii * s_i
+    inv_diag[o] = 1.0 / (kii * s_i)
     x0[o] = pressure[i]
 
 
