@@ -381,3 +381,47 @@ def test_failing_rank_names_itself(mode):
         assert "rank 1 of 2 failed: RuntimeError: disk full" in r.stderr
     else:
         assert "rank 0 of 2 failed: no answer from another rank for 3 s during a test exchange" in r.stderr
+
+
+SNAPSHOT_CASE = """
+import sys
+from warp_sphdem.io.checkpoint import Snapshot, save_checkpoint
+from warp_sphdem.scene.loading import load_scene
+from warp_sphdem.simulation import Simulation
+
+out, mode = sys.argv[1], sys.argv[2]
+sc = load_scene("ground-collapse-dry", resolution="ci", overrides=["domain.outlet.open_time=0.0"], gpu=False).scene
+sim = Simulation(sc, "cpu", log=lambda m: None)
+snap = Snapshot(sim)
+for k in range(3):
+    sim.advance(4)
+    if mode == "snapshot" or k < 2:
+        assert sim.check_guard(whole=False) is None
+        snap.take()
+if mode == "snapshot":
+    assert snap.layout[0][-1]  # decomposed: the copy holds each rank's own slab
+    sim.advance(4)  # the live state moves on past the copy
+    snap.save(out)
+else:
+    assert sim.check_guard(whole=True) is None
+    save_checkpoint(sim, out)
+"""
+
+
+def test_snapshot_between_frames_saves_the_gathered_state(tmp_path):
+    """A guard check between frames leaves each of 2 ranks its own slab; the last good copy taken then,
+    saved after further steps, is bitwise the whole state gathered at that step."""
+    script = tmp_path / "case.py"
+    script.write_text(SNAPSHOT_CASE)
+    for mode in ("snapshot", "gathered"):
+        r = mpirun(2, [script, tmp_path / f"{mode}.h5", mode])
+        assert r.returncode == 0, r.stderr[-3000:]
+    with h5py.File(tmp_path / "snapshot.h5", "r") as a, h5py.File(tmp_path / "gathered.h5", "r") as b:
+        assert a.attrs["step"] == b.attrs["step"] == 12
+        names = []
+        a.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
+        assert "soil/x" in names or any(n.startswith("soil/") for n in names)
+        for n in names:
+            assert np.array_equal(a[n][()], b[n][()]), n
+        x = next(a[n][()] for n in names if n in ("soil/x", "soil/position"))
+        assert np.abs(x).max() < 1.0  # every grain in the box: none left parked by a rank that did not own it

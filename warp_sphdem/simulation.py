@@ -255,15 +255,27 @@ class Simulation:
         for _ in range(k):
             self.step()
 
-    def check_guard(self) -> GuardTrip | None:
+    def check_guard(self, whole: bool = True) -> GuardTrip | None:
         """Each solver's own checks (e.g. a DEM contact-slot overflow raises a SceneError naming the key),
-        then the guard flags (one host synchronisation). On several ranks, every rank first gathers the
-        whole state and the flags are reduced (the driver's ``sync``, :mod:`warp_sphdem.parallel`)."""
-        if self.parallel is not None:
-            self.parallel.sync()
-        for solver in self.solvers.values():
-            solver.check(self.step_count)
-        return guard.read(self.status, self.phases, self.step_count, self.time)
+        then the guard flags (one host synchronisation). On several ranks the flags are first reduced (the
+        driver's ``sync``, :mod:`warp_sphdem.parallel`), and with ``whole`` every rank first gathers the
+        whole state, as frames, checkpoints and the end read it; a check that trips gathers it too."""
+        if self.parallel is None:
+            whole = True
+        else:
+            self.parallel.sync(whole)
+        try:
+            for solver in self.solvers.values():
+                solver.check(self.step_count)
+        except Exception:
+            if not whole:
+                self.parallel.sync(True)
+            raise
+        trip = guard.read(self.status, self.phases, self.step_count, self.time)
+        if trip is not None and not whole:
+            self.parallel.sync(True)
+            trip = guard.read(self.status, self.phases, self.step_count, self.time)
+        return trip
 
     def describe_trip(self, trip: GuardTrip) -> str:
         return guard.describe(trip, self.phases, limit=self.speed_limit,
@@ -320,7 +332,7 @@ class Simulation:
             self.advance(nxt - self.step_count)
             due_frame = on_frame is not None and self.step_count % frame_every == 0
             if self.step_count % guard_every == 0 or due_frame:
-                trip = self.check_guard()
+                trip = self.check_guard(whole=due_frame)
                 if trip is not None:
                     self.wall_time += _time.perf_counter() - t0
                     raise Diverged(self.describe_trip(trip))

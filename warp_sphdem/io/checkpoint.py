@@ -179,6 +179,9 @@ class Snapshot:
             wp.copy(self.buffers[k], a)
         self.time = self.sim.time
         self.step = self.sim.step_count
+        # on several ranks a guard check between frames leaves each rank its own slab: which rows it owns
+        # goes with the copy, and :meth:`save` gathers the copy from its owners
+        self.layout = self.sim.parallel.layout() if self.sim.parallel is not None else None
 
     @property
     def bytes(self) -> int:
@@ -186,6 +189,14 @@ class Snapshot:
         return int(sum(b.capacity for b in self.buffers.values()))
 
     def save(self, path: Path) -> bool:
+        """Writes the copy (on several ranks a collective: the live state becomes the copy, gathered)."""
+        if self.layout is not None:
+            for k, a in self.sim.state_arrays().items():
+                wp.copy(a, self.buffers[k])
+            self.sim.parallel.restore(self.layout)
+            self.sim.parallel.sync(True)
+            save_checkpoint(self.sim, path, time=self.time, step=self.step)
+            return True
         save_checkpoint(self.sim, path, arrays=self.buffers, time=self.time, step=self.step)
         return True
 

@@ -2,14 +2,14 @@
 
 A ballistic particle reads no neighbour, so the slabs (:mod:`.slabs`) have no halo: each outer step
 migrates the particles that left a slab to their new owner with all their rows, and each rank integrates
-the particles it owns. At every guard check :meth:`BallisticDomain.sync` gathers the whole phase onto every
-rank and reduces the guard flags, as the DEM's driver does (:mod:`.dem_domain`).
+the particles it owns. At every guard check :meth:`BallisticDomain.sync` reduces the guard flags and, at a
+frame, a checkpoint or the end, gathers the whole phase onto every rank, as the DEM's driver does (:mod:`.dem_domain`).
 """
 
 from __future__ import annotations
 
 from warp_sphdem.parallel.comm import communicator, transport
-from warp_sphdem.parallel.dem_domain import longest_axis, reduce_flags
+from warp_sphdem.parallel.dem_domain import drifted, longest_axis, reduce_flags
 from warp_sphdem.parallel.rows import PhaseRows
 from warp_sphdem.parallel.slabs import Slabs
 
@@ -33,9 +33,16 @@ class BallisticDomain:
         for _ in range(substeps):
             self.soil.step(dt / substeps)
 
-    def sync(self):
-        self.slabs.gather()
+    def sync(self, whole: bool = True):
+        if whole or drifted(self.comm, self.slabs.owned_count()):
+            self.slabs.gather()
         reduce_flags(self.comm, self.sim.status)
+
+    def layout(self) -> tuple:
+        return (self.slabs.layout(),)
+
+    def restore(self, layout: tuple):
+        self.slabs.restore(layout[0])
 
     def stats(self) -> dict:
         return {"ranks": self.size, **self.slabs.stats()}

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from warp_sphdem.parallel.comm import communicator, transport
-from warp_sphdem.parallel.dem_domain import DemDomain, reduce_flags
+from warp_sphdem.parallel.dem_domain import DemDomain, drifted, reduce_flags
 from warp_sphdem.parallel.slabs import equal_count_edges
 from warp_sphdem.parallel.water_domain import WaterDomain
 
@@ -53,11 +53,20 @@ class CoupledDomain:
     def supply_step(self):
         self.water.supply_step()
 
-    def sync(self):
-        self.soil.slabs.gather()
-        self.water.slabs.gather()
+    def sync(self, whole: bool = True):
+        """As :meth:`.dem_domain.DemDomain.sync`, both phases at once (the load: both phases' owned counts)."""
+        if whole or drifted(self.comm, self.soil.slabs.owned_count() + self.water.slabs.owned_count()):
+            self.soil.slabs.gather()
+            self.water.slabs.gather()
         ws = self.water.water
         reduce_flags(self.comm, self.sim.status, (self.soil.dem.overflow, ws.nl_overflow, ws.ppe.overflow))
+
+    def layout(self) -> tuple:
+        return (self.soil.slabs.layout(), self.water.slabs.layout())
+
+    def restore(self, layout: tuple):
+        self.soil.slabs.restore(layout[0])
+        self.water.slabs.restore(layout[1])
 
     def stats(self) -> dict:
         out = {"ranks": self.size, "soil": self.soil.slabs.stats(), "water": self.water.slabs.stats(),

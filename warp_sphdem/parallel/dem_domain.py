@@ -7,10 +7,11 @@ slot that becomes present resets its list build position, so the next step rebui
 the history kept); before every DEM sub-step after the first, the ghosts' positions, velocities, spins and
 bridge counts come from their owners; every sub-step tests every particle for a list rebuild.
 
-At every guard check (each ``time.guard_interval`` steps, each frame, the end), :meth:`DemDomain.sync`
-gathers the whole phase onto every rank and reduces the guard flags and the list overflow, so the frames,
-metrics, summary and checkpoints that follow read the whole phase on every rank alike, exactly as on one
-rank; the step after it draws the slabs again. The time step needs no reduction: it depends only on the
+At every guard check (each ``time.guard_interval`` steps) :meth:`DemDomain.sync` reduces the guard flags
+and the list overflow; at a frame, a checkpoint, the end or a tripped guard it first gathers the whole
+phase onto every rank, so the frames, metrics, summary and checkpoints that follow read the whole phase on
+every rank alike, exactly as on one rank, and the step after it draws the slabs again. Between frames the
+slabs are drawn again only when the ranks' owned counts drift apart by more than ``REBALANCE_DRIFT``. The time step needs no reduction: it depends only on the
 scene and the particles' constants, identical on every rank. The set-up (the dry pre-settle) runs on every
 rank alike, and every rank then takes rank 0's state of the phase.
 """
@@ -23,7 +24,10 @@ from warp_sphdem.parallel.comm import communicator, exchange, transport
 from warp_sphdem.parallel.rows import GHOST_FIELDS, SUBSTEP_FIELDS, PhaseRows
 from warp_sphdem.parallel.slabs import Slabs
 
-__all__ = ["DemDomain", "longest_axis", "reduce_flags"]
+__all__ = ["DemDomain", "longest_axis", "reduce_flags", "drifted", "REBALANCE_DRIFT"]
+
+# the busiest rank's owned particles over the mean above which a guard check draws the slabs again
+REBALANCE_DRIFT = 1.1
 
 
 def longest_axis(scene) -> int:
@@ -46,6 +50,14 @@ def reduce_flags(comm, status, maxed=()):
             o = np.empty_like(h)
             comm.Allreduce(h, o, op=MPI.MAX)
             a.assign(o)
+
+
+def drifted(comm, owned: int) -> bool:
+    """Whether the ranks' owned counts drifted apart by more than ``REBALANCE_DRIFT`` (a collective)."""
+    with exchange("load balance"):
+        counts = np.asarray(comm.allgather(int(owned)), float)
+    mean = float(counts.mean())
+    return mean > 0.0 and float(counts.max()) > REBALANCE_DRIFT * mean
 
 
 class DemDomain:
@@ -76,10 +88,18 @@ class DemDomain:
                 self.slabs.refresh(SUBSTEP_FIELDS)
             self.dem.step(dt / substeps, full_check=True)
 
-    def sync(self):
-        """The whole phase onto every rank; the guard flags and the list overflow reduced."""
-        self.slabs.gather()
+    def sync(self, whole: bool = True):
+        """The guard flags and the list overflow reduced; with ``whole`` (or once the load drifted) the
+        whole phase onto every rank first."""
+        if whole or drifted(self.comm, self.slabs.owned_count()):
+            self.slabs.gather()
         reduce_flags(self.comm, self.sim.status, (self.dem.overflow,))
+
+    def layout(self) -> tuple:
+        return (self.slabs.layout(),)
+
+    def restore(self, layout: tuple):
+        self.slabs.restore(layout[0])
 
     def stats(self) -> dict:
         """For ``summary.json`` (every rank calls it: the migration count is summed)."""

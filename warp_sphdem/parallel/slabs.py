@@ -194,6 +194,20 @@ class Slabs:
         self.present = np.ones(self.n, bool)
         self.decomposed = False
 
+    def layout(self) -> tuple:
+        """Host copies of which slots this rank owns and holds (a snapshot's companion: the device arrays
+        alone do not say which of their rows are this rank's)."""
+        return (self.edges.copy(), self.owned.copy(), self.present.copy(), list(self.sends), self.held,
+                self.decomposed)
+
+    def restore(self, layout: tuple):
+        """The ownership of :meth:`layout`, for device arrays put back from the same moment."""
+        edges, owned, present, sends, self.held, self.decomposed = layout
+        self.edges, self.owned, self.present, self.sends = edges.copy(), owned.copy(), present.copy(), list(sends)
+
+    def owned_count(self) -> int:
+        return int(self.owned.sum()) if self.decomposed else 0
+
     def stats(self) -> dict:
         with exchange("statistics"):
             migrated = self.comm.allreduce(int(self.migrated))

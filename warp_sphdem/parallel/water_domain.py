@@ -13,7 +13,7 @@ The free-surface count and the pinned particle of a closed box are reduced befor
 and the pressures of the ghosts come from their owners before the corrector.
 
 A groundwater supply (``water.supply``) places the same particles on the same sites as on one rank
-(:mod:`.supply`). At every guard check :meth:`WaterDomain.sync` gathers the whole phase onto every rank and reduces the guard
+(:mod:`.supply`). At every guard check :meth:`WaterDomain.sync` reduces the guard flags and, at a frame, a checkpoint or the end (as the DEM's driver), gathers the whole phase onto every rank: the guard
 flags and the overflow counters, as the soil's driver does.
 """
 
@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from warp_sphdem.parallel.comm import communicator, exchange, transport
-from warp_sphdem.parallel.dem_domain import longest_axis, reduce_flags
+from warp_sphdem.parallel.dem_domain import drifted, longest_axis, reduce_flags
 from warp_sphdem.parallel.ppe import RankCG
 from warp_sphdem.parallel.rows import PhaseRows
 from warp_sphdem.parallel.slabs import Slabs
@@ -100,10 +100,18 @@ class WaterDomain:
         """The groundwater supply of this step across the ranks (:mod:`.supply`)."""
         self.supply.step()
 
-    def sync(self):
-        """The whole phase onto every rank; the guard flags and the overflow counters reduced."""
-        self.slabs.gather()
+    def sync(self, whole: bool = True):
+        """The guard flags and the overflow counters reduced; with ``whole`` (or once the load drifted) the
+        whole phase onto every rank first (:class:`.dem_domain.DemDomain`)."""
+        if whole or drifted(self.comm, self.slabs.owned_count()):
+            self.slabs.gather()
         reduce_flags(self.comm, self.sim.status, (self.water.nl_overflow, self.water.ppe.overflow))
+
+    def layout(self) -> tuple:
+        return (self.slabs.layout(),)
+
+    def restore(self, layout: tuple):
+        self.slabs.restore(layout[0])
 
     def stats(self) -> dict:
         out = {"ranks": self.size, **self.slabs.stats(), "ppe": self.ppe_key()}
