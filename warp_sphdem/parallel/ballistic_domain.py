@@ -9,20 +9,21 @@ frame, a checkpoint or the end, gathers the whole phase onto every rank, as the 
 from __future__ import annotations
 
 from warp_sphdem.parallel.comm import communicator, transport
-from warp_sphdem.parallel.dem_domain import drifted, longest_axis, reduce_flags
+from warp_sphdem.parallel.dem_domain import longest_axis, reduce_flags
 from warp_sphdem.parallel.rows import PhaseRows
-from warp_sphdem.parallel.slabs import Slabs
+from warp_sphdem.parallel.slabs import SlabDriver, Slabs
 
 __all__ = ["BallisticDomain"]
 
 
-class BallisticDomain:
+class BallisticDomain(SlabDriver):
     def __init__(self, sim):
         self.comm = communicator()
         self.size = self.comm.Get_size()
         self.sim = sim
         self.soil = sim.solvers["soil"]
         self.slabs = Slabs(self.comm, PhaseRows(sim.soil), longest_axis(sim.scene), 0.0, ())
+        self.slab_sets = (self.slabs,)
         self.slabs.from_rank0()
         if self.comm.Get_rank() == 0:
             sim.log(f"{transport(str(sim.device))}; soil split into {self.size} slabs along "
@@ -34,15 +35,8 @@ class BallisticDomain:
             self.soil.step(dt / substeps)
 
     def sync(self, whole: bool = True):
-        if whole or drifted(self.comm, self.slabs.owned_count()):
-            self.slabs.gather()
+        self.gather_phases(whole)
         reduce_flags(self.comm, self.sim.status)
-
-    def layout(self) -> tuple:
-        return (self.slabs.layout(),)
-
-    def restore(self, layout: tuple):
-        self.slabs.restore(layout[0])
 
     def stats(self) -> dict:
         return {"ranks": self.size, **self.slabs.stats()}

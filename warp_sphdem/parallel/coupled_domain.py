@@ -14,14 +14,14 @@ from __future__ import annotations
 import numpy as np
 
 from warp_sphdem.parallel.comm import communicator, transport
-from warp_sphdem.parallel.dem_domain import DemDomain, drifted, reduce_flags
-from warp_sphdem.parallel.slabs import equal_count_edges
+from warp_sphdem.parallel.dem_domain import DemDomain, reduce_flags
+from warp_sphdem.parallel.slabs import SlabDriver, equal_count_edges
 from warp_sphdem.parallel.water_domain import WaterDomain
 
 __all__ = ["CoupledDomain"]
 
 
-class CoupledDomain:
+class CoupledDomain(SlabDriver):
     def __init__(self, sim):
         self.comm = communicator()
         self.size = self.comm.Get_size()
@@ -31,6 +31,7 @@ class CoupledDomain:
         reach = max(2.0 * float(soil.cell_size), 3.5 * float(water.radius)) + 2.0 * float(self.coupling.h)
         self.soil = DemDomain(sim, halo=reach, announce=False)
         self.water = WaterDomain(sim, halo=reach, announce=False)
+        self.slab_sets = (self.soil.slabs, self.water.slabs)
         if self.comm.Get_rank() == 0:
             sim.log(f"{transport(str(sim.device))}; soil and water split into {self.size} slabs along "
                     f"{'xyz'[self.soil.slabs.axis]} (halo {reach:.3g} m); PPE: {self.water.pcg_name()} across ranks")
@@ -55,18 +56,9 @@ class CoupledDomain:
 
     def sync(self, whole: bool = True):
         """As :meth:`.dem_domain.DemDomain.sync`, both phases at once (the load: both phases' owned counts)."""
-        if whole or drifted(self.comm, self.soil.slabs.owned_count() + self.water.slabs.owned_count()):
-            self.soil.slabs.gather()
-            self.water.slabs.gather()
+        self.gather_phases(whole)
         ws = self.water.water
         reduce_flags(self.comm, self.sim.status, (self.soil.dem.overflow, ws.nl_overflow, ws.ppe.overflow))
-
-    def layout(self) -> tuple:
-        return (self.soil.slabs.layout(), self.water.slabs.layout())
-
-    def restore(self, layout: tuple):
-        self.soil.slabs.restore(layout[0])
-        self.water.slabs.restore(layout[1])
 
     def stats(self) -> dict:
         out = {"ranks": self.size, "soil": self.soil.slabs.stats(), "water": self.water.slabs.stats(),

@@ -11,7 +11,7 @@ At every guard check (each ``time.guard_interval`` steps) :meth:`DemDomain.sync`
 and the list overflow; at a frame, a checkpoint, the end or a tripped guard it first gathers the whole
 phase onto every rank, so the frames, metrics, summary and checkpoints that follow read the whole phase on
 every rank alike, exactly as on one rank, and the step after it draws the slabs again. Between frames the
-slabs are drawn again only when the ranks' owned counts drift apart by more than ``REBALANCE_DRIFT``. The time step needs no reduction: it depends only on the
+slabs are drawn again only when the ranks' owned counts drift apart by more than ``slabs.REBALANCE_DRIFT``. The time step needs no reduction: it depends only on the
 scene and the particles' constants, identical on every rank. The set-up (the dry pre-settle) runs on every
 rank alike, and every rank then takes rank 0's state of the phase.
 """
@@ -22,12 +22,9 @@ import numpy as np
 
 from warp_sphdem.parallel.comm import communicator, exchange, transport
 from warp_sphdem.parallel.rows import GHOST_FIELDS, SUBSTEP_FIELDS, PhaseRows
-from warp_sphdem.parallel.slabs import Slabs
+from warp_sphdem.parallel.slabs import SlabDriver, Slabs
 
-__all__ = ["DemDomain", "longest_axis", "reduce_flags", "drifted", "REBALANCE_DRIFT"]
-
-# the busiest rank's owned particles over the mean above which a guard check draws the slabs again
-REBALANCE_DRIFT = 1.1
+__all__ = ["DemDomain", "longest_axis", "reduce_flags"]
 
 
 def longest_axis(scene) -> int:
@@ -52,15 +49,7 @@ def reduce_flags(comm, status, maxed=()):
             a.assign(o)
 
 
-def drifted(comm, owned: int) -> bool:
-    """Whether the ranks' owned counts drifted apart by more than ``REBALANCE_DRIFT`` (a collective)."""
-    with exchange("load balance"):
-        counts = np.asarray(comm.allgather(int(owned)), float)
-    mean = float(counts.mean())
-    return mean > 0.0 and float(counts.max()) > REBALANCE_DRIFT * mean
-
-
-class DemDomain:
+class DemDomain(SlabDriver):
     """``halo`` (m) replaces the soil's own (a coupled scene's is wider); ``announce`` prints the start line."""
 
     def __init__(self, sim, *, halo: float | None = None, announce: bool = True):
@@ -71,6 +60,7 @@ class DemDomain:
         self.own_halo = 2.0 * float(self.dem.cell_size)
         self.slabs = Slabs(self.comm, PhaseRows(sim.soil, self.dem), longest_axis(sim.scene),
                            halo or self.own_halo, GHOST_FIELDS)
+        self.slab_sets = (self.slabs,)
         self.slabs.from_rank0()
         if announce and self.comm.Get_rank() == 0:
             sim.log(f"{transport(str(sim.device))}; soil split into {self.size} slabs along "
@@ -91,15 +81,8 @@ class DemDomain:
     def sync(self, whole: bool = True):
         """The guard flags and the list overflow reduced; with ``whole`` (or once the load drifted) the
         whole phase onto every rank first."""
-        if whole or drifted(self.comm, self.slabs.owned_count()):
-            self.slabs.gather()
+        self.gather_phases(whole)
         reduce_flags(self.comm, self.sim.status, (self.dem.overflow,))
-
-    def layout(self) -> tuple:
-        return (self.slabs.layout(),)
-
-    def restore(self, layout: tuple):
-        self.slabs.restore(layout[0])
 
     def stats(self) -> dict:
         """For ``summary.json`` (every rank calls it: the migration count is summed)."""

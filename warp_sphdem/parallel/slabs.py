@@ -16,9 +16,19 @@ import numpy as np
 
 from warp_sphdem.parallel.comm import exchange
 
-__all__ = ["Slabs", "FAR", "equal_count_edges"]
+__all__ = ["Slabs", "SlabDriver", "FAR", "REBALANCE_DRIFT", "drifted", "equal_count_edges"]
 
 FAR = 1.0e15  # m: where a masked slot is parked (no grid cell, no contact; its square stays finite)
+# the busiest rank's owned particles over the mean above which a guard check draws the slabs again
+REBALANCE_DRIFT = 1.1
+
+
+def drifted(comm, owned: int) -> bool:
+    """Whether the ranks' owned counts drifted apart by more than ``REBALANCE_DRIFT`` (a collective)."""
+    with exchange("load balance"):
+        counts = np.asarray(comm.allgather(int(owned)), float)
+    mean = float(counts.mean())
+    return mean > 0.0 and float(counts.max()) > REBALANCE_DRIFT * mean
 
 
 def equal_count_edges(xa: np.ndarray, size: int) -> np.ndarray:
@@ -216,3 +226,25 @@ class Slabs:
         return {"axis": "xyz"[self.axis], "halo_m": self.halo, "migrations": migrated,
                 "held_per_owned": float(held[0] / held[1]) if held[1] else None,
                 "slab_edges_m": [float(e) for e in self.edges]}
+
+
+class SlabDriver:
+    """What every multi-rank driver shares over its phases' slabs (``slab_sets``; a coupled scene's two
+    are drawn by the same edges, so they are gathered together): the gather of a guard check, and the
+    layout a snapshot keeps."""
+
+    slab_sets: tuple = ()
+
+    def gather_phases(self, whole: bool):
+        """The whole phases onto every rank where ``whole``, or once the ranks' owned counts (all phases
+        together) drifted apart; the step after a gather draws the slabs again."""
+        if whole or drifted(self.comm, sum(s.owned_count() for s in self.slab_sets)):
+            for s in self.slab_sets:
+                s.gather()
+
+    def layout(self) -> tuple:
+        return tuple(s.layout() for s in self.slab_sets)
+
+    def restore(self, layout: tuple):
+        for s, lay in zip(self.slab_sets, layout):
+            s.restore(lay)

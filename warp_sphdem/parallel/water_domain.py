@@ -13,8 +13,9 @@ The free-surface count and the pinned particle of a closed box are reduced befor
 and the pressures of the ghosts come from their owners before the corrector.
 
 A groundwater supply (``water.supply``) places the same particles on the same sites as on one rank
-(:mod:`.supply`). At every guard check :meth:`WaterDomain.sync` reduces the guard flags and, at a frame, a checkpoint or the end (as the DEM's driver), gathers the whole phase onto every rank: the guard
-flags and the overflow counters, as the soil's driver does.
+(:mod:`.supply`). At every guard check :meth:`WaterDomain.sync` reduces the guard flags and the overflow
+counters and, at a frame, a checkpoint or the end, gathers the whole phase onto every rank, as the soil's
+driver does.
 """
 
 from __future__ import annotations
@@ -22,17 +23,17 @@ from __future__ import annotations
 import numpy as np
 
 from warp_sphdem.parallel.comm import communicator, exchange, transport
-from warp_sphdem.parallel.dem_domain import drifted, longest_axis, reduce_flags
+from warp_sphdem.parallel.dem_domain import longest_axis, reduce_flags
 from warp_sphdem.parallel.ppe import RankCG
 from warp_sphdem.parallel.rows import PhaseRows
-from warp_sphdem.parallel.slabs import Slabs
+from warp_sphdem.parallel.slabs import SlabDriver, Slabs
 
 __all__ = ["WaterDomain", "HALO_KERNEL_RADII"]
 
 HALO_KERNEL_RADII = 3.5
 
 
-class WaterDomain:
+class WaterDomain(SlabDriver):
     """``halo`` (m) replaces the water's own (a coupled scene's is wider); ``announce`` prints the start line."""
 
     def __init__(self, sim, *, halo: float | None = None, announce: bool = True):
@@ -43,6 +44,7 @@ class WaterDomain:
         rows = PhaseRows(sim.water)
         self.own_halo = HALO_KERNEL_RADII * float(self.water.radius)
         self.slabs = Slabs(self.comm, rows, longest_axis(sim.scene), halo or self.own_halo, rows.names())
+        self.slab_sets = (self.slabs,)
         self.cg = RankCG(self.comm, self.water, self.slabs)
         self.supply = None
         if sim.supply is not None:
@@ -103,15 +105,8 @@ class WaterDomain:
     def sync(self, whole: bool = True):
         """The guard flags and the overflow counters reduced; with ``whole`` (or once the load drifted) the
         whole phase onto every rank first (:class:`.dem_domain.DemDomain`)."""
-        if whole or drifted(self.comm, self.slabs.owned_count()):
-            self.slabs.gather()
+        self.gather_phases(whole)
         reduce_flags(self.comm, self.sim.status, (self.water.nl_overflow, self.water.ppe.overflow))
-
-    def layout(self) -> tuple:
-        return (self.slabs.layout(),)
-
-    def restore(self, layout: tuple):
-        self.slabs.restore(layout[0])
 
     def stats(self) -> dict:
         out = {"ranks": self.size, **self.slabs.stats(), "ppe": self.ppe_key()}
