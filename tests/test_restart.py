@@ -332,3 +332,21 @@ def test_final_checkpoint_off_leaves_nothing_to_resume(tmp_path, capsys):
     capsys.readouterr()
     assert main(["run", "--resume", str(b), "--device", "cpu", "--quiet", "--end-time", "0.1"]) == 2
     assert "checkpoint.h5" in capsys.readouterr().err
+
+
+def test_checkpoint_of_another_numbering_is_refused(tmp_path):
+    """The state datasets are rows of slots: a checkpoint whose slots hold other particles than this build's
+    (another numbering, or other radii) stops the resume with a SceneError (exit 2 on the command line)
+    naming the attribute, and leaves the checkpoint as it was."""
+    b = _run("free-fall", tmp_path / "b", 0.1, "time.checkpoint_interval=0.05")
+    ck = b / "checkpoint.h5"
+    with h5py.File(ck, "r+") as f:
+        assert len(f.attrs["numbering/soil"]) == 16
+        f.attrs["numbering/soil"] = "0" * 16
+    before = ck.read_bytes()
+    from warp_sphdem.scene.config import SceneError
+
+    with pytest.raises(SceneError, match="numbering/soil"):
+        run(RunOptions(scene=None, device="cpu", out=str(b), end_time=0.2, overrides=(), quiet=True,
+                       resume=str(b)))
+    assert ck.read_bytes() == before

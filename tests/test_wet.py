@@ -144,11 +144,12 @@ def test_grain_hangs_under_a_fixed_grain_only_when_wet(kappa, hangs):
                soil={"kappa": kappa}, gravity=(0.0, 0.0, -9.81))
     for _ in range(int(0.05 / sim.dt)):
         sim.step()
+    top, low = np.argsort(sim.soil.ids.numpy()[:2])  # the slots of the regions' grains (cell order)
     x = sim.soil.x.numpy()
-    gap = x[0, 2] - x[1, 2] - D
+    gap = x[top, 2] - x[low, 2] - D
     if hangs:
         assert gap < 0.0  # pulled into contact and held
-        assert abs(float(sim.soil.v.numpy()[1, 2])) < 1e-3
+        assert abs(float(sim.soil.v.numpy()[low, 2])) < 1e-3
     else:
         assert gap > 0.005  # fell: 1/2 g t^2 = 12 mm
 

@@ -1,7 +1,8 @@
 """Checkpoints: everything needed to continue a run, written atomically (temporary file, then rename).
 
-``checkpoint.h5``: attrs ``format``, ``time`` (s), ``step``, ``dt`` (s), ``substeps``, ``scene`` and, for the
-simulation or a solver holding a host random generator (``.rng``, a ``numpy.random.Generator``), its state
+``checkpoint.h5``: attrs ``format``, ``time`` (s), ``step``, ``dt`` (s), ``substeps``, ``scene``,
+``numbering/<phase>`` (a digest of the phase's ids and radii in slot order: the datasets are rows of slots,
+and the slots of a scene follow from its build) and, for the simulation or a solver holding a host random generator (``.rng``, a ``numpy.random.Generator``), its state
 as JSON in ``rng/<owner>``; one dataset per device state array of :meth:`Simulation.state_arrays`
 (``soil/x``, ``soil/v``, ``soil/active``, ``soil/retired_step``..., ``solver/soil/<key>`` for contact
 history, bridges and the like). Device-side random numbers in kernels are seeded from the step count, so
@@ -16,6 +17,7 @@ checkpoint (a killed run goes on writing frames between checkpoints) are dropped
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -67,11 +69,23 @@ def _rng_owners(sim) -> dict:
     return {k: o.rng for k, o in owners.items() if isinstance(getattr(o, "rng", None), np.random.Generator)}
 
 
+def numbering(sim) -> dict:
+    """``numbering/<phase>``: a digest of each phase's ids and radii in slot order. The state arrays are
+    rows of slots, and the constants of a slot (radius, mass, fixed, region) come from the scene's build,
+    so a checkpoint fits only a build that numbers the particles alike."""
+    out = {}
+    for name, p in sim.phases.items():
+        h = hashlib.sha1(np.ascontiguousarray(p.ids.numpy()[: p.count]).tobytes())
+        h.update(np.ascontiguousarray(p.radius.numpy()[: p.count]).tobytes())
+        out[f"numbering/{name}"] = h.hexdigest()[:16]
+    return out
+
+
 def save_checkpoint(sim, path: Path, *, arrays: dict | None = None, time=None, step=None):
     host = {k: a.numpy() for k, a in (arrays or sim.state_arrays()).items()}
     attrs = dict(format=FORMAT, time=float(sim.time if time is None else time),
                  step=int(sim.step_count if step is None else step), dt=float(sim.dt), substeps=int(sim.substeps),
-                 scene=sim.scene.scene.name)
+                 scene=sim.scene.scene.name, **numbering(sim))
     for owner, rng in _rng_owners(sim).items():
         attrs[f"rng/{owner}"] = json.dumps(rng.bit_generator.state)
     _write(path, host, attrs)
@@ -109,6 +123,11 @@ def restore_checkpoint(sim, path: Path) -> dict:
         raise SceneError(f"--resume: time step {sim.dt:.6g} s x {sim.substeps} DEM sub-steps differs from the "
                          f"checkpoint's {dt:.6g} s x {int(attrs.get('substeps', 1))}; allowed: the run's own "
                          f"time settings")
+    for key, digest in numbering(sim).items():
+        if str(attrs.get(key, "")) != digest:
+            raise SceneError(f"--resume: {path} numbers the {key.split('/')[1]} particles otherwise than this "
+                             f"scene's build ({key} {attrs.get(key, 'absent')}, the build's {digest}); allowed: "
+                             f"a checkpoint of the same scene and settings, written by this version")
     try:
         sim.load_state(arrays, time=float(attrs["time"]), step=int(attrs["step"]))
     except ValueError as e:

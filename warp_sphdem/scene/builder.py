@@ -10,7 +10,7 @@ from warp_sphdem.scene.schema import Region
 
 from warp_sphdem.scene.schema import Scene
 
-__all__ = ["lattice", "fill_region", "porous_box", "build_phase", "reserve_count"]
+__all__ = ["lattice", "fill_region", "porous_box", "cell_order", "build_phase", "reserve_count"]
 
 
 def lattice(lo, hi, spacing: float, packing: str) -> np.ndarray:
@@ -89,6 +89,15 @@ def fill_region(r: Region, spacing: float, rng: np.random.Generator) -> np.ndarr
     return pts
 
 
+def cell_order(x: np.ndarray, lo, cell: float) -> np.ndarray:
+    """The permutation that numbers the positions ``x`` in cell order: cubes of ``cell`` m from ``lo``, z
+    slowest and x fastest, as the neighbour grids sort them; stable within a cell."""
+    c = np.floor((np.asarray(x, np.float64) - np.asarray(lo, np.float64)) / cell).astype(np.int64)
+    c -= c.min(axis=0)
+    dims = c.max(axis=0) + 1
+    return np.argsort((c[:, 2] * dims[1] + c[:, 1]) * dims[0] + c[:, 0], kind="stable")
+
+
 def build_phase(scene: Scene, phase: str) -> dict:
     """Positions, velocities, radii and per-particle region attributes of one phase, as numpy arrays;
     ``porosity`` the nominal porosity of each particle's region (float64), ``reserve`` the number of
@@ -106,14 +115,21 @@ def build_phase(scene: Scene, phase: str) -> dict:
         fixed.append(np.full(len(p), 1 if r.fixed else 0))
         nom.append(np.full(len(p), r.porosity))
     n = sum(len(p) for p in xs)
-    x = np.concatenate(xs) if n else np.zeros((0, 3))
-    v = np.concatenate(vs) if n else np.zeros((0, 3))
+    cat = (lambda parts, width=None: np.concatenate(parts) if n else np.zeros((0, 3) if width else 0))
+    x, v, sat, fixed, nom = cat(xs, 3), cat(vs, 3), cat(sat), cat(fixed), cat(nom)
     if phase == "soil":
         d = scene.soil.diameter
         spread = scene.soil.diameter_spread
         radius = 0.5 * d * (1.0 + (rng.uniform(-spread, spread, n) if spread > 0 else np.zeros(n)))
     else:
         radius = np.full(n, 0.5 * scene.water.spacing)
+    # numbered in cell order: a grain's partners then sit in nearby rows, so the contact kernel's gathers
+    # of their positions, velocities and spins hit the cache (bench/NOTES.md, "Particle order"); ``id``
+    # keeps each particle's place in the regions' order
+    ids = np.arange(n, dtype=np.int32)
+    if n:
+        order = cell_order(x, scene.domain.lo, spacing)
+        x, v, radius, ids, sat, fixed, nom = (a[order] for a in (x, v, radius, ids, sat, fixed, nom))
     active = np.ones(n, np.int32)
     k = reserve_count(scene) if phase == "water" else 0
     if k:
@@ -124,20 +140,19 @@ def build_phase(scene: Scene, phase: str) -> dict:
         x = np.concatenate([x, np.broadcast_to(park, (k, 3))])
         v = np.concatenate([v, np.zeros((k, 3))])
         radius = np.concatenate([radius, np.full(k, 0.5 * scene.water.spacing)])
-        sat.append(np.zeros(k))
-        fixed.append(np.zeros(k))
-        nom.append(np.ones(k))
+        sat, fixed, nom = np.concatenate([sat, np.zeros(k)]), np.concatenate([fixed, np.zeros(k)]), np.concatenate([nom, np.ones(k)])
+        ids = np.concatenate([ids, np.arange(n, n + k, dtype=np.int32)])
         active = np.concatenate([active, np.zeros(k, np.int32)])
         n += k
     return dict(
         position=x.astype(np.float32),
         velocity=v.astype(np.float32),
         radius=radius.astype(np.float32),
-        saturation=(np.concatenate(sat) if n else np.zeros(0)).astype(np.float32),
-        fixed=(np.concatenate(fixed) if n else np.zeros(0)).astype(np.int32),
-        id=np.arange(n, dtype=np.int32),
+        saturation=sat.astype(np.float32),
+        fixed=fixed.astype(np.int32),
+        id=ids,
         active=active,
-        porosity=np.concatenate(nom) if n else np.ones(0),
+        porosity=nom,
         reserve=k,
     )
 
