@@ -108,8 +108,9 @@ def test_kernel_names_map_to_their_modules():
     assert mods["integrate"] == "solvers.dem.integrate" and mods["retire_and_check"] == "guard"
 
 
-def _results(path, rows):
-    path.write_text(json.dumps(dict(device="cpu", device_name="cpu", date="d", results=rows)))
+def _results(path, rows, command=None):
+    path.write_text(json.dumps(dict(device="cpu", device_name="cpu", date="d", results=rows,
+                                    command=command or f"warp-sphdem bench --only {path.stem}")))
     return path
 
 
@@ -122,7 +123,32 @@ def test_merge_keeps_every_name_and_the_later_row(tmp_path):
     assert r.returncode == 0, r.stderr
     rows = {x["name"]: x["v"] for x in json.loads(out.read_text())["results"]}
     assert rows == {"x": 1, "y": 2, "z": 2}
+    # the header names every command behind the rows, each once
+    assert json.loads(out.read_text())["command"] == "warp-sphdem bench --only a; warp-sphdem bench --only b"
+    again = tmp_path / "again.json"
+    merge_results([out, b], again)
+    assert json.loads(again.read_text())["command"] == "warp-sphdem bench --only a; warp-sphdem bench --only b"
     other = tmp_path / "gpu.json"
     other.write_text(json.dumps(dict(device_name="GPU", results=[])))
     with pytest.raises(ValueError):
         merge_results([a, other], tmp_path / "bad.json")
+
+
+def _suite(*args):
+    return subprocess.run([sys.executable, str(ROOT / "tools" / "bench_suite.py"), *args], capture_output=True,
+                          text=True, cwd=str(ROOT), timeout=120)
+
+
+def test_bench_suite_holds_the_published_cases_and_shrinks_them_for_a_cpu():
+    full = _suite("--list")
+    assert full.returncode == 0, full.stderr
+    for case in ("main", "dem-4e6", "isph-4e6", "coupled-4e6", "ncu", "scaling", "scaling-5e7", "memory"):
+        assert any(line.split()[0] == case for line in full.stdout.splitlines()), case
+    assert "--main-resolution seed" in full.stdout and "--sizes 5e7" in full.stdout
+    small = _suite("--list", "--small")
+    assert small.returncode == 0 and small.stdout.count("\n") == full.stdout.count("\n")
+    commands = " ".join(line.split("warp-sphdem bench", 1)[1] + " " for line in small.stdout.splitlines())
+    for big in (" 4e6 ", " 1e6 ", "1e6,", " 1.6e7 ", " 5e7 ", " 1e8 ", " seed "):
+        assert big not in commands, big
+    bad = _suite("--list", "--only", "main,nope")
+    assert bad.returncode == 2 and "nope" in bad.stderr and "allowed: main" in bad.stderr

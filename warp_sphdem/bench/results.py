@@ -86,7 +86,8 @@ class ResultsFile:
 
 def merge_results(paths, out) -> dict:
     """One results file from several of the same card: rows by name, a later file's row replacing an
-    earlier one's; the header (copy bandwidth, date, command) of the last file."""
+    earlier one's; the header (copy bandwidth, date) of the last file, its ``command`` every file's
+    command in order (each once), joined by "; "."""
     docs = [json.loads(Path(p).read_text()) for p in paths]
     names = {d.get("device_name") for d in docs}
     if len(names) != 1:
@@ -97,6 +98,9 @@ def merge_results(paths, out) -> dict:
             rows.pop(r["name"], None)
             rows[r["name"]] = r
     doc = {k: v for k, v in docs[-1].items() if k != "results"}
+    commands = [c for d in docs for c in str(d.get("command", "")).split("; ") if c]
+    if commands:
+        doc["command"] = "; ".join(dict.fromkeys(commands))
     doc["results"] = list(rows.values())
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     Path(out).write_text(json.dumps(doc, indent=1) + "\n")
