@@ -139,3 +139,33 @@ def test_a_source_checkout_finds_its_built_in_scenes():
         pytest.skip("the package under test is installed, not a source checkout")
     assert (SOURCE_SCENE_DIR / "ground-collapse.toml").is_file()
     assert sorted(p.stem for p in SOURCE_SCENE_DIR.glob("*.toml")) == builtin_scene_names()
+
+
+def test_build_numbers_particles_in_cell_order_and_each_keeps_its_region():
+    """Slots in cell order (z slowest, x fastest); ``id`` the place in the regions' order; every attribute
+    travels with its particle: the first region (fixed, on top, moving) holds ids 0..k-1."""
+    import numpy as np
+
+    from warp_sphdem.scene.builder import build_phase, cell_order
+    from warp_sphdem.scene.config import from_dict
+    from warp_sphdem.scene.schema import Scene
+
+    d = 0.01
+    data = {"scene": {"name": "order"}, "modules": {"dem": True},
+            "domain": {"lo": [0.0, 0.0, 0.0], "hi": [0.1, 0.05, 0.1]}, "soil": {"diameter": d},
+            "time": {"end": 0.1, "output_interval": 0.1},
+            "regions": [{"phase": "soil", "shape": "box", "lo": [0.0, 0.0, 0.06], "hi": [0.1, 0.05, 0.08],
+                         "fixed": True, "velocity": [0.0, 0.0, -1.0]},
+                        {"phase": "soil", "shape": "box", "lo": [0.0, 0.0, 0.0], "hi": [0.1, 0.05, 0.03],
+                         "jitter": 0.1}]}
+    h = build_phase(from_dict(Scene, data, src="test"), "soil")
+    x, ids, fixed, v = h["position"], h["id"], h["fixed"], h["velocity"]
+    n = len(ids)
+    assert sorted(ids.tolist()) == list(range(n))
+    assert (cell_order(x, [0.0, 0.0, 0.0], d) == np.arange(n)).all()  # already in cell order
+    top = fixed == 1
+    assert 0 < top.sum() < n
+    assert (x[top, 2] > 0.05).all() and (x[~top, 2] < 0.035).all()
+    assert (v[top, 2] == -1.0).all() and (v[~top] == 0.0).all()
+    assert sorted(ids[top].tolist()) == list(range(int(top.sum())))  # the first region's ids come first
+    assert (ids[:int((~top).sum())] >= top.sum()).all()  # yet its grains sit above: later slots

@@ -98,6 +98,10 @@ def cell_order(x: np.ndarray, lo, cell: float) -> np.ndarray:
     return np.argsort((c[:, 2] * dims[1] + c[:, 1]) * dims[0] + c[:, 0], kind="stable")
 
 
+def _join(parts: list, n: int, tail: tuple) -> np.ndarray:
+    return np.concatenate(parts) if n else np.zeros((0,) + tail)
+
+
 def build_phase(scene: Scene, phase: str) -> dict:
     """Positions, velocities, radii and per-particle region attributes of one phase, as numpy arrays;
     ``porosity`` the nominal porosity of each particle's region (float64), ``reserve`` the number of
@@ -115,8 +119,7 @@ def build_phase(scene: Scene, phase: str) -> dict:
         fixed.append(np.full(len(p), 1 if r.fixed else 0))
         nom.append(np.full(len(p), r.porosity))
     n = sum(len(p) for p in xs)
-    cat = (lambda parts, width=None: np.concatenate(parts) if n else np.zeros((0, 3) if width else 0))
-    x, v, sat, fixed, nom = cat(xs, 3), cat(vs, 3), cat(sat), cat(fixed), cat(nom)
+    x, v, sat, fixed, nom = (_join(a, n, w) for a, w in ((xs, (3,)), (vs, (3,)), (sat, ()), (fixed, ()), (nom, ())))
     if phase == "soil":
         d = scene.soil.diameter
         spread = scene.soil.diameter_spread
