@@ -23,7 +23,7 @@ import warp_sphdem as ws
 loaded = ws.load_scene("dam-break", resolution="ci")  # a built-in scene's name or a .toml path
 sim = ws.Simulation(loaded.scene, "cpu")  # model, state and solvers on one device
 sim.advance(10)  # ten steps of sim.dt seconds
-water = sim.numpy("water")  # host arrays by field name: position, velocity, pressure, ...
+water = sim.numpy("water")  # field name -> host array; rows in cell order, id = regions' index
 print(f"t = {sim.time:.4f} s, max pressure {water['pressure'].max():.1f} Pa")
 result = ws.run(ws.RunOptions("dam-break", resolution="ci", end_time=0.05, out="runs/dam-break"))
 print(result.exit_code, sorted(p.name for p in result.out_dir.iterdir()))
