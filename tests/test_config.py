@@ -169,3 +169,7 @@ def test_build_numbers_particles_in_cell_order_and_each_keeps_its_region():
     assert (v[top, 2] == -1.0).all() and (v[~top] == 0.0).all()
     assert sorted(ids[top].tolist()) == list(range(int(top.sum())))  # the first region's ids come first
     assert (ids[:int((~top).sum())] >= top.sum()).all()  # yet its grains sit above: later slots
+    data["scene"]["numbering"] = "regions"
+    g = build_phase(from_dict(Scene, data, src="test"), "soil")
+    assert (g["id"] == np.arange(n)).all() and (g["fixed"][: int(top.sum())] == 1).all()
+    assert (g["position"][ids] == x).all()  # the same particles, slot = id

@@ -28,6 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = [
     ("main", 150, ["--only", "main", "--main-resolution", "seed", "--main-end-time", "1", "--seconds", "2"]),
     ("dem-4e6", 100, ["--only", "dem", "--sizes", "4e6", "--packing", "poured", "--seconds", "2"]),
+    # the same grains in the regions' order: what numbering them in cell order gains
+    ("dem-4e6-regions", 100, ["--only", "dem", "--sizes", "4e6", "--packing", "poured", "--seconds", "2",
+                              "--numbering", "regions"]),
     ("isph-4e6", 80, ["--only", "isph", "--sizes", "4e6", "--seconds", "2"]),
     ("coupled-4e6", 160, ["--only", "coupled", "--sizes", "4e6", "--seconds", "2"]),
     ("ncu", 120, ["--only", "ncu", "--ncu-size", "1e6"]),

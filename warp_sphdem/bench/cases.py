@@ -38,6 +38,7 @@ class Bench:
         self.cache = cache
         self.settle_time = settle_time
         self.chunk = None
+        self.numbering = "cell"  # scene.numbering of every case; rows of another carry it in their name
         self.quiet = quiet
         self.commit = git_commit()
         self.bw = copy_bandwidth(device)
@@ -60,6 +61,9 @@ class Bench:
             print(msg, flush=True)
 
     def add(self, row: dict):
+        if self.numbering != "cell":
+            row["name"] = f"{row['name']}-{self.numbering}"
+        row.setdefault("numbering", self.numbering)
         row.setdefault("commit", self.commit)
         row.setdefault("date", now())
         row.setdefault("device", str(self.device))
@@ -148,12 +152,13 @@ class Bench:
                 tile_settle_time_s=self.settle_time)
 
             def build():
-                return make_sim(poured_scene(pts, (kx * W, ky * W), tile["bed_height_m"], cohesion, name), self.device)
+                return make_sim(poured_scene(pts, (kx * W, ky * W), tile["bed_height_m"], cohesion, name), self.device,
+                                self.numbering)
         else:
             info = dict(packing="lattice", packing_detail="jittered cubic lattice at 0.98 d in a closed box")
 
             def build():
-                return make_sim(lattice_scene(n, cohesion), self.device)
+                return make_sim(lattice_scene(n, cohesion), self.device, self.numbering)
         row = self.measure(name, build, extra=extra, profile=(n >= 1_000_000))
         row.update(info, cohesion=cohesion)
         self.add(row)
@@ -169,7 +174,7 @@ class Bench:
             w = sim.solvers["water"]
             return dict(cg_tolerance=float(sim.scene.water.ppe_tolerance), wall_particles=int(getattr(w, "n_wall", 0)))
 
-        row = self.measure(name, lambda: make_sim(water_block_scene(n), self.device), extra=extra,
+        row = self.measure(name, lambda: make_sim(water_block_scene(n), self.device, self.numbering), extra=extra,
                            profile=(n >= 1_000_000))
         row["scene"] = "water block 1 x 1 x 2 in a walled tank twice its length, d = 3 mm"
         self.add(row)
@@ -183,7 +188,7 @@ class Bench:
     def _coupled_one(self, n, name):
         tile = coupled_tile(n, str(self.device), self.cache, self.say, self.settle_time)
         sc, desc = coupled_scene(n, tile, self.gpu)
-        row = self.measure(name, lambda: make_sim(sc, self.device), profile=(n >= 1_000_000))
+        row = self.measure(name, lambda: make_sim(sc, self.device, self.numbering), profile=(n >= 1_000_000))
         row.update(scene=desc, packing="poured", tile_solid_fraction=tile["solid_fraction"],
                    tile_settle_max_speed=tile["settle_max_speed"],
                    tile_settle_time_s=self.settle_time + COUPLED_EXTRA_SETTLE)

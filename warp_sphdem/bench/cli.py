@@ -47,6 +47,8 @@ def add_arguments(p):
                    "a folder in the system's temporary directory)")
     p.add_argument("--settle-time", type=float, default=0.4, help="pour-and-settle time of the poured tile in s")
     p.add_argument("--fresh", action="store_true", help="drop the rows of earlier runs from the card's file")
+    p.add_argument("--numbering", default="cell", choices=("cell", "regions"),
+                   help="scene.numbering of every case (default cell); rows of 'regions' end in -regions")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -129,6 +131,7 @@ def run_bench(args) -> int:
                                                                        else sys.argv[1:]),
               seconds, cache, args.fresh, args.settle_time, args.quiet)
     b.chunk = args.chunk
+    b.numbering = args.numbering
     for g in only:
         _run_group(b, g, args, sizes, packings)
     b.save()

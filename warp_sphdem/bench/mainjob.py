@@ -96,7 +96,7 @@ def main_inprocess(bench, scene, resolution, end_time):
         sc = load_scene(scene, resolution=resolution, gpu=bench.gpu, end_time=end_time).scene
         t_load = time.perf_counter() - t0
         t0 = time.perf_counter()
-        sim = make_sim(sc, bench.device)
+        sim = make_sim(sc, bench.device, bench.numbering)
         t_sim = time.perf_counter() - t0
         outputs = _Outputs(sim, sc, tmp)
         step_times = _frame_intervals(sim, sc, outputs)
@@ -137,6 +137,8 @@ def main_cli(bench, scene, resolution, end_time):
     try:
         cmd = [sys.executable, "-m", "warp_sphdem", "run", scene, "--resolution", resolution, "--end-time",
                f"{end_time:g}", "--device", str(bench.device), "--out", str(tmp / "run"), "--quiet"]
+        if bench.numbering != "cell":
+            cmd += ["--set", f'scene.numbering="{bench.numbering}"']
         env = dict(os.environ)
         env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
         t0 = time.perf_counter()

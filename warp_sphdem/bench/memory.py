@@ -22,8 +22,8 @@ def _memory_build(bench, kind, n):
         pts, kx, ky = tile_packing(tile, n)
         W = float(tile["width_m"])
         return lambda: make_sim(poured_scene(pts, (kx * W, ky * W), tile["bed_height_m"], True, f"mem-{n}"),
-                                bench.device)
-    return lambda: make_sim(water_block_scene(n), bench.device)
+                                bench.device, bench.numbering)
+    return lambda: make_sim(water_block_scene(n), bench.device, bench.numbering)
 
 
 def _memory_one(bench, kind, small, target):

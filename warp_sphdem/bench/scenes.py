@@ -17,10 +17,12 @@ D = 0.003  # grain diameter and water spacing of every benchmark scene (m): the 
 PACKING = 1  # version of the tile pour (loose_random and its settle): part of the cache key
 
 
-def make_sim(scene, device):
-    """A quiet Simulation of ``scene`` on ``device``."""
+def make_sim(scene, device, numbering: str = "cell"):
+    """A quiet Simulation of ``scene`` on ``device``, its particles numbered by ``numbering``
+    (``scene.numbering``)."""
     from warp_sphdem.simulation import Simulation
 
+    scene.scene.numbering = numbering
     return Simulation(scene, str(device), log=lambda m: None)
 
 
@@ -99,7 +101,9 @@ def poured_tile(device: str, width: int = 32, height: int = 64, *, d: float = D,
     rng = np.random.default_rng(seed)
     pts = loose_random(width, width, height, d, rng)
     L = width * d
-    data = {"scene": {"name": "bench-pour", "seed": seed}, "modules": _dem_modules(False),
+    # the fill numbered in its own order (x slowest): a tile's points keep the fill's order, so that a
+    # case's scene.numbering alone decides how its grains are numbered
+    data = {"scene": {"name": "bench-pour", "seed": seed, "numbering": "regions"}, "modules": _dem_modules(False),
             "domain": {"lo": [0.0, 0.0, 0.0], "hi": [L, L, height * d], "walls": ["x-", "x+", "y-", "y+", "z-", "z+"]},
             "soil": {"diameter": d, "settle_time": settle_time},
             "time": {"end": 1.0, "output_interval": 1.0, "dem_steps_per_contact": 6.0},

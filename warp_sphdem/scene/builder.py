@@ -126,11 +126,11 @@ def build_phase(scene: Scene, phase: str) -> dict:
         radius = 0.5 * d * (1.0 + (rng.uniform(-spread, spread, n) if spread > 0 else np.zeros(n)))
     else:
         radius = np.full(n, 0.5 * scene.water.spacing)
-    # numbered in cell order: a grain's partners then sit in nearby rows, so the contact kernel's gathers
-    # of their positions, velocities and spins hit the cache (bench/NOTES.md, "Particle order"); ``id``
-    # keeps each particle's place in the regions' order
+    # numbered in cell order (scene.numbering): a grain's partners then sit in nearby rows, so the contact
+    # kernel's gathers of their positions, velocities and spins hit the cache (bench/NOTES.md, "Particle
+    # order"); ``id`` keeps each particle's place in the regions' order
     ids = np.arange(n, dtype=np.int32)
-    if n:
+    if n and scene.scene.numbering == "cell":
         order = cell_order(x, scene.domain.lo, spacing)
         x, v, radius, ids, sat, fixed, nom = (a[order] for a in (x, v, radius, ids, sat, fixed, nom))
     active = np.ones(n, np.int32)

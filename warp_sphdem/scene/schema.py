@@ -29,6 +29,10 @@ class SceneInfo:
     description: str = F("", doc="one-line description")
     metrics: list[str] = F(default_factory=list, doc="metric plugins evaluated during the run")
     seed: int = F(1, lo=0, hi=2**31 - 1, doc="random seed for placement jitter and size spread")
+    numbering: str = F("cell", choices=("cell", "regions"),
+                       doc="slot order of each phase's particles: 'cell' (cubes of the phase's spacing, z slowest: "
+                           "a grain's partners sit in nearby rows, which the contact kernel reads faster) or "
+                           "'regions' (the regions' order: slot = id)")
 
 
 @dataclass
