@@ -38,7 +38,8 @@ CASES = [
     ("scaling-1.6e7", 120, ["--only", "dem,isph,coupled", "--sizes", "1.6e7", "--packing", "poured", "--seconds", "1",
                             "--chunk", "10"]),
     ("memory", 90, ["--only", "memory", "--memory-target", "1e8", "--seconds", "1"]),
-    ("scaling-5e7", 150, ["--only", "dem,isph", "--sizes", "5e7", "--packing", "poured", "--seconds", "1", "--chunk", "5"]),
+    ("scaling-5e7", 150, ["--only", "dem,isph", "--sizes", "5e7", "--packing", "poured", "--seconds", "1",
+                          "--chunk", "5"]),
     ("dem-lattice-4e6", 60, ["--only", "dem", "--sizes", "4e6", "--packing", "lattice", "--seconds", "2"]),
 ]
 SMALL = {"4e6": "2e4", "1e4,1e5,1e6": "2e3,5e3,1e4", "1.6e7": "4e4", "5e7": "6e4", "1e6": "1e4", "1e8": "1e5",

@@ -143,7 +143,8 @@ def build_phase(scene: Scene, phase: str) -> dict:
         x = np.concatenate([x, np.broadcast_to(park, (k, 3))])
         v = np.concatenate([v, np.zeros((k, 3))])
         radius = np.concatenate([radius, np.full(k, 0.5 * scene.water.spacing)])
-        sat, fixed, nom = np.concatenate([sat, np.zeros(k)]), np.concatenate([fixed, np.zeros(k)]), np.concatenate([nom, np.ones(k)])
+        sat, fixed = np.concatenate([sat, np.zeros(k)]), np.concatenate([fixed, np.zeros(k)])
+        nom = np.concatenate([nom, np.ones(k)])
         ids = np.concatenate([ids, np.arange(n, n + k, dtype=np.int32)])
         active = np.concatenate([active, np.zeros(k, np.int32)])
         n += k
