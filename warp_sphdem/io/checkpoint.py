@@ -5,8 +5,8 @@
 and the slots of a scene follow from its build) and, for the simulation or a solver holding a host random
 generator (``.rng``, a ``numpy.random.Generator``), its state as JSON in ``rng/<owner>``; one dataset per
 device state array of :meth:`Simulation.state_arrays` (``soil/x``, ``soil/v``, ``soil/active``,
-``soil/retired_step``..., ``solver/soil/<key>`` for contact history, bridges and the like). Device-side random numbers in kernels are seeded from the step count, so
-they need no state here.
+``soil/retired_step``..., ``solver/soil/<key>`` for contact history, bridges and the like). Device-side
+random numbers in kernels are seeded from the step count, so they need no state here.
 
 Crash safety: the new file is written as ``checkpoint.h5.tmp``, flushed and fsynced, then renamed over the
 old one with ``os.replace`` (atomic on POSIX) and the folder fsynced. A run killed at any moment leaves
